@@ -137,6 +137,9 @@ class RenderSection(_Section):
     """Path depth; light through a droplet and back needs at least 8."""
     aovs: bool = False
     """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
+    transparent_shadows: bool = True
+    """sunsky: use the droplet-aware integrator whose shadow rays pass droplets with their Fresnel
+    transmittance (else plain `path`, where droplets cast black shadows under a sun)."""
 
 
 class CameraSection(_Section):
@@ -144,8 +147,8 @@ class CameraSection(_Section):
     """Camera position in metres; default: in front of the surface, framing it."""
     target: Vec3 | None = None
     """Point looked at; default: the surface centre."""
-    up: Vec3 = (0.0, 0.0, 1.0)
-    """Up vector of the image."""
+    up: Vec3 | None = None
+    """Up vector of the image; default: up the slope of the surface (world +z on a wall)."""
     fov: float = Field(40.0, gt=0, lt=180)
     """Horizontal field of view in degrees."""
     aperture: PositiveFloat | None = None
@@ -164,7 +167,8 @@ class LightSection(_Section):
     type: Literal["studio", "sunsky", "envmap", "constant"] = "studio"
     """studio: a large window light plus a dim sky; sunsky; envmap (an image); constant."""
     radiance: float = Field(1.0, ge=0)
-    """Scale of the light (window radiance for studio, the radiance for constant, envmap scale)."""
+    """Scale of the light, 1 = a normally exposed frame (studio: window radiance / 5; constant: its
+    radiance; envmap: scale of the image; sunsky: scale of sun and sky, 1 = physical / 2000)."""
     environment: float = Field(0.15, ge=0)
     """studio: radiance of the dim uniform environment around the window."""
     window_size: tuple[PositiveFloat, PositiveFloat] = (0.6, 0.8)
@@ -187,6 +191,10 @@ class LightSection(_Section):
     """sunsky: local time in hours."""
     turbidity: float = Field(3.0, ge=1, le=10)
     """sunsky: atmospheric turbidity."""
+    sun_scale: float = Field(1.0, ge=0)
+    """sunsky: scale of the sun relative to the sky (0 = sky only)."""
+    fill: float = Field(0.0, ge=0)
+    """sunsky: radiance of a window fill light placed like the studio window (0 = none)."""
 
     @model_validator(mode="after")
     def _envmap_path(self) -> LightSection:

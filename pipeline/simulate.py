@@ -30,7 +30,7 @@ from .trail import SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
     """Bilinearly interpolated unit normal of a (rows, cols, 3) tangent-space map at (u, v).
 
@@ -58,7 +58,7 @@ def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float
     return nx * inv, ny * inv, nz * inv
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def gram_schmidt(
     fx: float, fy: float, fz: float, nx: float, ny: float, nz: float
 ) -> tuple[float, float, float]:
@@ -67,7 +67,7 @@ def gram_schmidt(
     return fx - fn * nx, fy - fn * ny, fz - fn * nz
 
 
-@numba.njit(cache=True, inline="always")
+@numba.njit(cache=True, inline="always", error_model="numpy")
 def substep(
     px: float, py: float, ux: float, uy: float, mass: float, normals: np.ndarray,
     width: float, height: float, gx: float, gy: float, gz: float,
@@ -99,7 +99,11 @@ def substep(
     return px + ux * dt, py + uy * dt, ux, uy
 
 
-@numba.njit(cache=True, parallel=True)
+# Droplets per work item of `advance_frame`: small enough that a chunk's state stays in L1.
+CHUNK = 128
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy")
 def advance_frame(
     x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, radius: np.ndarray,
     mass: np.ndarray, alive: np.ndarray, stamp_x: np.ndarray, stamp_y: np.ndarray,
@@ -109,52 +113,64 @@ def advance_frame(
 ) -> None:
     """Advance every live droplet by `substeps` substeps, in place.
 
+    Within a chunk the substep loop is outside the droplet loop: one droplet's substeps form a
+    long dependency chain (square roots, divisions), and interleaving independent droplets lets
+    the CPU overlap them, several times faster than finishing one droplet at a time.
+
     The trail is collected, not stamped, here: a droplet emits a capsule segment from where it
-    was last stamped whenever it has moved half its contact radius (a capsule covers a straight
-    path exactly; at that spacing the path's curvature is far below a texel), when it leaves
-    the surface, and at the end of the frame. segments: (n, capacity, 5) output rows
+    was last stamped whenever it has moved its contact radius a (a capsule covers a straight
+    path exactly; over a chord of length a the path's curvature is far below a texel), when it
+    leaves the surface, and at the end of the frame. segments: (n, capacity, 5) output rows
     (x0, y0, x1, y1, a); segment_count: (n,) output.
     """
+    n = x.shape[0]
     capacity = segments.shape[1]
-    for i in numba.prange(x.shape[0]):
-        segment_count[i] = 0
-        if not alive[i]:
-            continue
-        a = radius[i]
-        spacing2 = 0.25 * a * a
-        px, py, ux, uy = x[i], y[i], vx[i], vy[i]
-        lx, ly = stamp_x[i], stamp_y[i]
-        count = 0
+    for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
+        lo = chunk * CHUNK
+        hi = min(n, lo + CHUNK)
+        for i in range(lo, hi):
+            segment_count[i] = 0
         for _ in range(substeps):
-            px, py, ux, uy = substep(
-                px, py, ux, uy, mass[i], normals, width, height, gx, gy, gz,
-                affinity, max_speed, bump_epsilon, bumpy_factor, dt,
-            )
-            off = px < 0.0 or px > width or py < 0.0 or py > height
-            moved2 = (px - lx) * (px - lx) + (py - ly) * (py - ly)
-            # The last slot is kept for the end-of-frame segment.
-            if off or (moved2 >= spacing2 and count < capacity - 1):
-                segments[i, count, 0] = lx
-                segments[i, count, 1] = ly
-                segments[i, count, 2] = px
-                segments[i, count, 3] = py
-                segments[i, count, 4] = a
-                count += 1
-                lx, ly = px, py
-            if off:
-                alive[i] = False
-                break
-        if alive[i] and (px != lx or py != ly):
-            segments[i, count, 0] = lx
-            segments[i, count, 1] = ly
-            segments[i, count, 2] = px
-            segments[i, count, 3] = py
-            segments[i, count, 4] = a
-            count += 1
-            lx, ly = px, py
-        x[i], y[i], vx[i], vy[i] = px, py, ux, uy
-        stamp_x[i], stamp_y[i] = lx, ly
-        segment_count[i] = count
+            # Physics first, in a loop with no early exits, so independent droplets overlap;
+            # a retired droplet is stepped too but never written back.
+            for i in range(lo, hi):
+                px, py, ux, uy = substep(
+                    x[i], y[i], vx[i], vy[i], mass[i], normals, width, height, gx, gy, gz,
+                    affinity, max_speed, bump_epsilon, bumpy_factor, dt,
+                )
+                live = alive[i]
+                x[i] = px if live else x[i]
+                y[i] = py if live else y[i]
+                vx[i] = ux if live else vx[i]
+                vy[i] = uy if live else vy[i]
+            for i in range(lo, hi):
+                if not alive[i]:
+                    continue
+                px, py = x[i], y[i]
+                off = px < 0.0 or px > width or py < 0.0 or py > height
+                lx, ly, a = stamp_x[i], stamp_y[i], radius[i]
+                count = segment_count[i]
+                # The last slot is kept for the end-of-frame segment.
+                if off or ((px - lx) ** 2 + (py - ly) ** 2 >= a * a and count < capacity - 1):
+                    _emit(segments, i, count, lx, ly, px, py, a)
+                    segment_count[i] = count + 1
+                    stamp_x[i], stamp_y[i] = px, py
+                if off:
+                    alive[i] = False
+        for i in range(lo, hi):
+            if alive[i] and (x[i] != stamp_x[i] or y[i] != stamp_y[i]):
+                _emit(segments, i, segment_count[i], stamp_x[i], stamp_y[i], x[i], y[i], radius[i])
+                segment_count[i] += 1
+                stamp_x[i], stamp_y[i] = x[i], y[i]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy")
+def _emit(segments, i, k, x0, y0, x1, y1, a) -> None:
+    segments[i, k, 0] = x0
+    segments[i, k, 1] = y0
+    segments[i, k, 2] = x1
+    segments[i, k, 3] = y1
+    segments[i, k, 4] = a
 
 
 # --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
@@ -299,21 +315,22 @@ class Simulation:
         # A droplet moves at most max_speed / fps per frame, so this many spacing-triggered
         # segments (plus the end-of-frame one) always fit.
         travel = shot.physics.max_speed / shot.shot.fps
-        spacing = 0.5 * shot.droplets.radius[0]
+        spacing = shot.droplets.radius[0]
         self._capacity = int(min(shot.shot.substeps, math.ceil(travel / spacing))) + 2
         self._retired = self.state.select(np.zeros(len(self.state.id), dtype=bool))
         if trail:
             s = self.state
-            self._stamp(np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1))  # the wet spot under each drop
+            # The wet spot under each droplet where it starts.
+            spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
+            self._stamp(spots, np.ones(len(s.id), dtype=np.int64))
 
     @property
     def time(self) -> float:
         return (self.frame - 1) / self.shot.shot.fps
 
-    def _stamp(self, segments: np.ndarray) -> None:
-        if len(segments):
-            w, h = self.shot.surface.size
-            stamp_capsules(self.wetness, segments, w, h, numba.get_num_threads())
+    def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
+        w, h = self.shot.surface.size
+        stamp_capsules(self.wetness, segments, counts, w, h, numba.get_num_threads())
 
     def step_frame(self) -> int:
         """Advance to the next frame; returns the number of droplet-substeps computed."""
@@ -327,7 +344,7 @@ class Simulation:
             dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps, segments, counts,
         )
         if self.trail_enabled:
-            self._stamp(segments[np.arange(self._capacity)[None, :] < counts[:, None]])
+            self._stamp(segments, counts)
         # Droplets that left this frame are reported once (alive = False), then dropped.
         self._retired = s.select(~s.alive)
         self.state = s.select(s.alive)

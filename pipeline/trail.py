@@ -13,8 +13,9 @@ import numba
 import numpy as np
 
 # Segments are rows of (x0, y0, x1, y1, a) in surface metres: x along +u from the left edge,
-# y along +v from the bottom edge.
+# y along +v from the bottom edge, a the contact radius.
 SEGMENT_FIELDS = 5
+STRIPE = 4  # rows per stripe when stamping in parallel
 
 
 def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
@@ -23,53 +24,50 @@ def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
     return max(1, round(resolution * size[1] / longer)), max(1, round(resolution * size[0] / longer))
 
 
-@numba.njit(cache=True, inline="always")
-def _segment_distance(px: float, py: float, x0: float, y0: float, x1: float, y1: float) -> float:
-    dx = x1 - x0
-    dy = y1 - y0
-    length2 = dx * dx + dy * dy
-    t = 0.0
-    if length2 > 0.0:
-        t = min(1.0, max(0.0, ((px - x0) * dx + (py - y0) * dy) / length2))
-    ex = px - (x0 + t * dx)
-    ey = py - (y0 + t * dy)
-    return math.sqrt(ex * ex + ey * ey)
-
-
-@numba.njit(cache=True, parallel=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
 def stamp_capsules(
-    wetness: np.ndarray, segments: np.ndarray, width: float, height: float, bands: int
+    wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, width: float, height: float, bands: int
 ) -> None:
     """Stamp capsules into `wetness` (rows, cols) in place.
 
-    segments: float64 (K, 5) rows (x0, y0, x1, y1, a), metres. width, height: the surface size
-    in metres. The map is split into `bands` horizontal bands, one per thread, so each texel has
-    one writer.
+    segments: float64 (n, capacity, 5) rows (x0, y0, x1, y1, a) in metres, of which the first
+    counts[i] of droplet i are used. width, height: the surface size in metres. Rows are dealt
+    to `bands` threads in interleaved stripes, so each texel has exactly one writer and the work
+    stays balanced wherever the droplets are.
     """
     rows, cols = wetness.shape
     tw = width / cols
     th = height / rows
     texel = 0.5 * (tw + th)
+    inv_texel = 1.0 / texel
     for band in numba.prange(bands):
-        r_lo = band * rows // bands
-        r_hi = (band + 1) * rows // bands
-        for k in range(segments.shape[0]):
-            x0, y0, x1, y1, a = segments[k, 0], segments[k, 1], segments[k, 2], segments[k, 3], segments[k, 4]
-            reach = a + texel  # coverage fades to zero half a texel outside the contact line
-            c0 = max(0, int(math.floor((min(x0, x1) - reach) / tw)))
-            c1 = min(cols - 1, int(math.floor((max(x0, x1) + reach) / tw)))
-            # y runs up the slope, rows run down the image.
-            r0 = max(r_lo, int(math.floor((height - (max(y0, y1) + reach)) / th)))
-            r1 = min(r_hi - 1, int(math.floor((height - (min(y0, y1) - reach)) / th)))
-            for r in range(r0, r1 + 1):
-                py = height - (r + 0.5) * th
-                for c in range(c0, c1 + 1):
-                    px = (c + 0.5) * tw
-                    cover = (a - _segment_distance(px, py, x0, y0, x1, y1)) / texel + 0.5
-                    if cover > 1.0:
-                        cover = 1.0
-                    if cover > wetness[r, c]:
-                        wetness[r, c] = cover
+        for i in range(segments.shape[0]):
+            for k in range(counts[i]):
+                x0, y0 = segments[i, k, 0], segments[i, k, 1]
+                x1, y1, a = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
+                reach = a + 0.5 * texel  # coverage fades to zero half a texel outside the contact line
+                # y runs up the slope, rows run down the image.
+                r0 = max(0, int(math.floor((height - (max(y0, y1) + reach)) / th)))
+                r1 = min(rows - 1, int(math.floor((height - (min(y0, y1) - reach)) / th)))
+                c0 = max(0, int(math.floor((min(x0, x1) - reach) / tw)))
+                c1 = min(cols - 1, int(math.floor((max(x0, x1) + reach) / tw)))
+                sx = x1 - x0
+                sy = y1 - y0
+                length2 = sx * sx + sy * sy
+                inv_length2 = 1.0 / length2 if length2 > 0.0 else 0.0
+                for r in range(r0, r1 + 1):
+                    if (r // STRIPE) % bands != band:
+                        continue
+                    qy = height - (r + 0.5) * th - y0
+                    for c in range(c0, c1 + 1):
+                        qx = (c + 0.5) * tw - x0
+                        # Distance from the texel centre to the segment.
+                        t = min(1.0, max(0.0, (qx * sx + qy * sy) * inv_length2))
+                        ex = qx - t * sx
+                        ey = qy - t * sy
+                        # Branch-free so the row vectorises; max() keeps stamping order-independent.
+                        cover = min(1.0, max(0.0, (a - math.sqrt(ex * ex + ey * ey)) * inv_texel + 0.5))
+                        wetness[r, c] = max(wetness[r, c], cover)
 
 
 def stamp_points(wetness: np.ndarray, x: np.ndarray, y: np.ndarray, width: float, height: float) -> None:

@@ -1,0 +1,379 @@
+"""Shot -> Mitsuba scene: the only module that knows Mitsuba plugin names (model.md sections 2, 5, 6).
+
+`scene_dict` is a pure function of the shot, the surface maps and one frame's droplets and
+wetness: a nested dict for `mi.load_dict`, testable without rendering. `FrameUpdater` then changes
+that one loaded scene frame by frame through `mi.traverse` / `params.update()` (sphere transforms,
+roughness and base-colour data), so nothing is reloaded or recompiled after frame 1.
+
+Geometry: the surface is Mitsuba's `rectangle` ([-1, 1]^2 in local xy, uv = (x + 1) / 2,
+(y + 1) / 2, shading frame s = dp_du, t = dp_dv). Its transform sends local x to world +u and
+local y to world +v, so Mitsuba's uv and tangent frame are the simulation's. Mitsuba's bitmap
+maps v = 0 to the first row of its data while our maps keep v = 1 in row 0, so every map is
+flipped vertically on its way in (`to_mitsuba_rows`).
+
+A droplet is a `dielectric` sphere of radius R = a / sin(theta) centred R cos(theta) below the
+surface (model.md section 5); the pool holds a fixed number of spheres and parks the unused
+ones, shrunk, behind the surface, so droplets can come and go without changing the scene's shape.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mitsuba as mi
+import numpy as np
+
+from .config import Shot, surface_frame
+from .droplet import centre_depth, sphere_radius
+from .surface import Surface
+from .trail import roughness_map
+
+AIR_IOR = 1.000277
+DROP_PREFIX = "drop"
+SURFACE_ID = "surface"
+# Parked (unused) pool spheres: this radius (metres) this far behind the surface centre. The
+# opaque surface hides them from the camera and they are too small to shadow anything.
+PARK_RADIUS = 1e-5
+PARK_DEPTH = 0.01
+# Default-camera margin around the surface, as a fraction of its size.
+FRAME_MARGIN = 1.06
+
+
+def drop_key(index: int) -> str:
+    return f"{DROP_PREFIX}{index:05d}"
+
+
+def to_mitsuba_rows(image: np.ndarray) -> np.ndarray:
+    """Our maps keep v = 1 in row 0; Mitsuba's bitmap reads row 0 at v = 0: flip the rows."""
+    data = image if image.ndim == 3 else image[..., None]
+    return np.ascontiguousarray(data[::-1], dtype=np.float32)
+
+
+def _vec(a: Any) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64)
+
+
+# --- per-frame data, numpy only ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FrameData:
+    """What one frame changes in the scene: droplet spheres and the trail-driven maps."""
+
+    centres: np.ndarray
+    """Sphere centres (n, 3), world metres, of the droplets on the surface this frame."""
+    radii: np.ndarray
+    """Sphere radii R (n,), metres."""
+    roughness: np.ndarray
+    """Roughness map (rows, cols), our row convention (row 0 = v = 1)."""
+    base_color: np.ndarray
+    """Linear base colour (rows, cols, 3) after wet darkening, our row convention."""
+
+
+def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Bilinear resample of a (rows, cols) map to `shape`, texel centres aligned (same uv)."""
+    if wetness.shape == shape:
+        return wetness
+    rows, cols = shape
+    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)
+    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)
+    r0 = fy.astype(np.int64)
+    c0 = fx.astype(np.int64)
+    r1 = np.minimum(r0 + 1, wetness.shape[0] - 1)
+    c1 = np.minimum(c0 + 1, wetness.shape[1] - 1)
+    ty = (fy - r0)[:, None]
+    tx = (fx - c0)[None, :]
+    top = wetness[r0][:, c0] * (1 - tx) + wetness[r0][:, c1] * tx
+    bottom = wetness[r1][:, c0] * (1 - tx) + wetness[r1][:, c1] * tx
+    return (top * (1 - ty) + bottom * ty).astype(np.float32)
+
+
+def frame_data(shot: Shot, surface: Surface, droplets: dict[str, np.ndarray], wetness: np.ndarray) -> FrameData:
+    """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6)."""
+    alive = np.asarray(droplets["alive"], dtype=bool)
+    a = np.asarray(droplets["radius"], dtype=np.float64)[alive]
+    theta = shot.droplets.contact_angle
+    normal = _vec(surface_frame(shot.surface.tilt)[2])
+    position = np.asarray(droplets["position"], dtype=np.float64)[alive].reshape(-1, 3)
+    centres = position - centre_depth(a, theta)[:, None] * normal
+    rough = roughness_map(wetness, shot.trail.dry_roughness, shot.trail.wet_roughness)
+    wet_on_albedo = resample_to(np.clip(wetness, 0, 1).astype(np.float32), surface.albedo.shape[:2])
+    base = surface.albedo * (1.0 - shot.trail.wet_darkening * wet_on_albedo)[..., None]
+    return FrameData(centres=centres, radii=sphere_radius(a, theta), roughness=rough, base_color=base)
+
+
+# --- transforms ----------------------------------------------------------------------------------
+
+
+def surface_matrix(shot: Shot) -> np.ndarray:
+    """4x4 to_world of the rectangle: local x -> +u (W/2), local y -> +v (H/2), local z -> N'."""
+    x_axis, v_axis, normal = (_vec(a) for a in surface_frame(shot.surface.tilt))
+    w, h = shot.surface.size
+    m = np.eye(4)
+    m[:3, 0] = x_axis * (w / 2)
+    m[:3, 1] = v_axis * (h / 2)
+    m[:3, 2] = normal
+    return m
+
+
+def sphere_matrix(centre: np.ndarray, radius: float) -> np.ndarray:
+    m = np.diag([radius, radius, radius, 1.0])
+    m[:3, 3] = centre
+    return m
+
+
+def park_centre(shot: Shot) -> np.ndarray:
+    return -PARK_DEPTH * _vec(surface_frame(shot.surface.tilt)[2])
+
+
+def look_at_matrix(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Mitsuba's look_at as a matrix (local +z towards the target), numpy so tests need no variant."""
+    direction = target - origin
+    direction /= np.linalg.norm(direction)
+    left = np.cross(up, direction)
+    if np.linalg.norm(left) < 1e-9:
+        raise ValueError("camera up vector is parallel to the viewing direction")
+    left /= np.linalg.norm(left)
+    new_up = np.cross(direction, left)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = left, new_up, direction, origin
+    return m
+
+
+@dataclass(frozen=True)
+class CameraPlacement:
+    origin: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+
+
+def camera_placement(shot: Shot) -> CameraPlacement:
+    """The shot's camera, or by default one on the surface normal that frames the whole surface."""
+    cam = shot.camera
+    _, v_axis, normal = (_vec(a) for a in surface_frame(shot.surface.tilt))
+    target = _vec(cam.target) if cam.target is not None else np.zeros(3)
+    # Image up defaults to up the slope, which is world +z on a wall and still defined on a floor.
+    up = _vec(cam.up) if cam.up is not None else v_axis
+    if cam.position is not None:
+        return CameraPlacement(_vec(cam.position), target, up)
+    width_px, height_px = shot.render.resolution
+    tan_x = math.tan(math.radians(cam.fov) / 2)
+    tan_y = tan_x * height_px / width_px
+    w, h = shot.surface.size
+    distance = FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
+    return CameraPlacement(target + distance * normal, target, up)
+
+
+def window_centre(shot: Shot, camera: CameraPlacement) -> np.ndarray:
+    """Default window: a softbox behind the photographer, a little above and to the left, so its
+    mirror image falls on the surface (the glossy wet trails and droplets catch it) while the
+    camera's frustum never shows it."""
+    if shot.light.window_position is not None:
+        return _vec(shot.light.window_position)
+    view = camera.target - camera.origin
+    distance = np.linalg.norm(view)
+    view /= distance
+    side = np.cross(view, camera.up)
+    side /= np.linalg.norm(side)
+    up = np.cross(side, view)
+    return camera.origin + distance * (-0.15 * side + 0.25 * up - 0.3 * view)
+
+
+# --- the scene dictionary -----------------------------------------------------------------------
+
+
+def _matrix(m: np.ndarray) -> mi.ScalarTransform4f:
+    return mi.ScalarTransform4f(m.tolist())
+
+
+def _bitmap(data: np.ndarray, raw: bool) -> dict[str, Any]:
+    return {
+        "type": "bitmap",
+        "data": mi.TensorXf(to_mitsuba_rows(data)),
+        "raw": raw,
+        "filter_type": "bilinear",
+        # Clamp like the simulation's sampler: edge texels extend, nothing wraps.
+        "wrap_mode": "clamp",
+    }
+
+
+def _sensor(shot: Shot) -> dict[str, Any]:
+    cam = shot.camera
+    place = camera_placement(shot)
+    width, height = shot.render.resolution
+    sensor: dict[str, Any] = {
+        "type": "perspective",
+        "fov": cam.fov,
+        "fov_axis": "x",
+        "to_world": _matrix(look_at_matrix(place.origin, place.target, place.up)),
+        "near_clip": 1e-3,
+        "far_clip": 1e3,
+        "film": {
+            "type": "hdrfilm",
+            "width": width,
+            "height": height,
+            "pixel_format": "rgba",
+            "rfilter": {"type": "gaussian"},
+        },
+        "sampler": {"type": "independent", "sample_count": shot.render.spp},
+    }
+    if cam.aperture is not None:
+        sensor.update(type="thinlens", aperture_radius=cam.aperture, focus_distance=cam.focus_distance)
+    return sensor
+
+
+def _area_light(centre: np.ndarray, target: np.ndarray, size: tuple[float, float], radiance: float) -> dict:
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(np.dot(up, (target - centre) / np.linalg.norm(target - centre))) > 0.99:
+        up = np.array([0.0, 1.0, 0.0])
+    m = look_at_matrix(centre, target, up) @ np.diag([size[0] / 2, size[1] / 2, 1.0, 1.0])
+    return {
+        "type": "rectangle",
+        "to_world": _matrix(m),
+        "emitter": {"type": "area", "radiance": {"type": "rgb", "value": radiance}},
+        # The back of the window is black: it should neither reflect nor hide the scene's light.
+        "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}},
+    }
+
+
+# The window's radiance at `radiance = 1`: it subtends about 0.3 sr from the surface, so this
+# gives a mid-grey wall an exposure comparable to the other light types.
+STUDIO_WINDOW_RADIANCE = 5.0
+# Sunsky radiance is physical (the sun ~ 1e7, the sky ~ 1e3 W m^-2 sr^-1 in Mitsuba's units);
+# scale it so `radiance = 1` exposes a sunlit surface at about the same level as the studio light.
+SUNSKY_EXPOSURE = 1.0 / 2000.0
+# Envmaps are authored Y up (lat-long, Mitsuba's convention); our world is Z up.
+ENVMAP_Y_UP_TO_Z_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def _lights(shot: Shot) -> dict[str, Any]:
+    light = shot.light
+    out: dict[str, Any] = {}
+    camera = camera_placement(shot)
+    if light.type == "studio":
+        window = STUDIO_WINDOW_RADIANCE * light.radiance
+        out["window"] = _area_light(window_centre(shot, camera), camera.target, light.window_size, window)
+        if light.environment > 0:
+            out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.environment}}
+    elif light.type == "constant":
+        out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.radiance}}
+    elif light.type == "envmap":
+        out["sky"] = {
+            "type": "envmap",
+            "filename": str(light.envmap),
+            "scale": light.radiance,
+            "to_world": _matrix(ENVMAP_Y_UP_TO_Z_UP),
+        }
+    elif light.type == "sunsky":
+        sky: dict[str, Any] = {
+            "type": "sunsky",
+            "turbidity": light.turbidity,
+            "sun_scale": light.radiance * light.sun_scale * SUNSKY_EXPOSURE,
+            "sky_scale": light.radiance * SUNSKY_EXPOSURE,
+        }
+        if light.sun_direction is not None:
+            sky["sun_direction"] = mi.ScalarVector3f(light.sun_direction)
+        else:
+            year, month, day = light.date
+            minutes = (light.hour % 1.0) * 60
+            sky.update(
+                latitude=light.latitude, longitude=light.longitude, timezone=light.timezone,
+                year=year, month=month, day=day, hour=int(light.hour),
+                minute=int(minutes), second=(minutes % 1.0) * 60,
+            )
+        out["sky"] = sky
+        if light.fill > 0:
+            # A soft window fill (as a reflector would give on set) so droplet shadows are not black.
+            fill = STUDIO_WINDOW_RADIANCE * light.fill
+            out["window"] = _area_light(window_centre(shot, camera), camera.target, light.window_size, fill)
+    else:  # pragma: no cover - the config's Literal makes this unreachable
+        raise ValueError(f"unknown light type {light.type!r}")
+    return out
+
+
+def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
+    """`path` (or the droplet-aware `droplet_path` under a sun) with the shot's depth; wrapped in
+    `aov` for depth, shading normal and albedo when aovs are asked for."""
+    kind = "path"
+    if shot.light.type == "sunsky" and shot.render.transparent_shadows:
+        from .integrators import register
+
+        kind = register()
+    inner = {"type": kind, "max_depth": shot.render.max_depth}
+    if not aovs:
+        return inner
+    return {"type": "aov", "aovs": "z:depth,n:sh_normal,alb:albedo", "image": inner}
+
+
+AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
+
+
+def scene_dict(shot: Shot, surface: Surface, first: FrameData, pool_size: int, aovs: bool | None = None) -> dict:
+    """The whole scene for `mi.load_dict`, with `pool_size` droplet spheres (the first frame's
+    droplets placed, the rest parked). Needs a Mitsuba variant set (transforms, tensors)."""
+    if pool_size < len(first.radii):
+        raise ValueError(f"pool of {pool_size} spheres is smaller than the frame's {len(first.radii)} droplets")
+    aovs = shot.render.aovs if aovs is None else aovs
+    scene: dict[str, Any] = {
+        "type": "scene",
+        "integrator": integrator_dict(shot, aovs),
+        "sensor": _sensor(shot),
+        SURFACE_ID: {
+            "type": "rectangle",
+            "to_world": _matrix(surface_matrix(shot)),
+            "bsdf": {
+                "type": "normalmap",
+                "normalmap": _bitmap(surface.normal_map, raw=True),
+                "bsdf": {
+                    "type": "principled",
+                    "base_color": _bitmap(first.base_color, raw=False),
+                    "roughness": _bitmap(first.roughness, raw=True),
+                },
+            },
+        },
+        "water": {"type": "dielectric", "int_ior": shot.droplets.ior, "ext_ior": AIR_IOR},
+    }
+    scene.update(_lights(shot))
+    parked = park_centre(shot)
+    for i in range(pool_size):
+        placed = i < len(first.radii)
+        m = sphere_matrix(first.centres[i], first.radii[i]) if placed else sphere_matrix(parked, PARK_RADIUS)
+        scene[drop_key(i)] = {"type": "sphere", "to_world": _matrix(m), "bsdf": {"type": "ref", "id": "water"}}
+    return scene
+
+
+# --- per-frame updates -------------------------------------------------------------------------
+
+ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
+BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
+
+
+class FrameUpdater:
+    """Moves the pool spheres and swaps the trail maps of a loaded scene, in place."""
+
+    def __init__(self, shot: Shot, scene: mi.Scene, pool_size: int):
+        self.shot = shot
+        self.params = mi.traverse(scene)
+        self.pool_size = pool_size
+        self._parked = sphere_matrix(park_centre(shot), PARK_RADIUS)
+        self._placed = pool_size  # force every sphere to be written on the first update
+        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, f"{drop_key(0)}.to_world" if pool_size else ROUGHNESS_KEY):
+            if key not in self.params:
+                raise KeyError(f"scene has no parameter {key!r}")
+
+    def update(self, frame: FrameData) -> None:
+        n = len(frame.radii)
+        if n > self.pool_size:
+            raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} spheres")
+        p = self.params
+        for i in range(n):
+            p[f"{drop_key(i)}.to_world"] = _matrix(sphere_matrix(frame.centres[i], frame.radii[i]))
+        # Only spheres that were placed last frame need parking again.
+        for i in range(n, max(self._placed, n)):
+            p[f"{drop_key(i)}.to_world"] = _matrix(self._parked)
+        self._placed = n
+        p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
+        p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
+        p.update()
