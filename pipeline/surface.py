@@ -36,7 +36,8 @@ def read_image(path: str | Path) -> np.ndarray:
         return read_exr_rgb(path)
     import imageio.v3 as iio
 
-    data = np.asarray(iio.imread(path))
+    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit; imageio finds a reader for Radiance .hdr.
+    data = np.asarray(iio.imread(path) if suffix == ".hdr" else iio.imread(path, plugin="pillow"))
     if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
         data = data[..., :-1]
     if data.ndim == 2:

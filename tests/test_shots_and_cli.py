@@ -1,0 +1,165 @@
+"""Shot files and the command line: validation at load, outputs on disk, determinism."""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import Shot, load_shot
+from pipeline.frames import DROPLET_FIELDS, read_droplets, read_exr, read_trail
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted((ROOT / "scenes").glob("*.toml"))
+
+SMALL = """
+[shot]
+name = "tiny"
+frames = 4
+seed = 1
+[surface]
+texture = "brick"
+tilt = 80
+[droplets]
+count = 8
+[trail]
+resolution = 128
+"""
+
+
+def write(tmp_path: Path, text: str, name: str = "shot.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_shipped_shots_are_valid_and_include_default_gravel_and_an_inclined_sine():
+    names = {p.stem for p in SHIPPED}
+    assert {"default", "gravel", "sine"} <= names
+    shots = {p.stem: load_shot(p) for p in SHIPPED}
+    assert shots["default"].surface.texture == "brick" and 24 <= shots["default"].droplets.count <= 60
+    assert shots["gravel"].surface.texture == "gravel"
+    assert shots["sine"].surface.texture == "sine" and shots["sine"].surface.tilt < 90
+
+
+def test_readme_documents_every_shot_key():
+    readme = (ROOT / "README.md").read_text()
+    for section, model in Shot.model_fields.items():
+        for key in model.annotation.model_fields:
+            assert re.search(rf"`{key}`", readme), f"README does not document [{section}] {key}"
+
+
+BAD_SHOTS = [
+    ("[shot]\nframse = 3\n", "shot.framse", "unknown key (did you mean 'frames'?)"),
+    ("[surfce]\ntilt = 3\n", "surfce", "unknown key (did you mean 'surface'?)"),
+    ('[shot]\nframes = "48"\n', "shot.frames", "valid integer"),
+    ("[shot]\nframes = 0\n", "shot.frames", "greater than or equal to 1"),
+    ("[surface]\ntilt = 95\n", "surface.tilt", "less than or equal to 90"),
+    ("[droplets]\nradius = [-0.001, 0.002]\n", "droplets.radius[0]", "greater than 0"),
+    ("[droplets]\nradius = [0.004, 0.002]\n", "droplets.radius", "larger than max"),
+    ("[droplets]\nregion = [[0.2, 0.1], [0, 1]]\n", "droplets.region", "reversed"),
+    ('[physics]\nmodel = "navier"\n', "physics.model", "jonsson-hast"),
+    ('[surface]\ntexture = "missing.png"\n', "surface.texture", "file not found"),
+    ('[surface]\ntexture = "garbage.png"\n', "surface.texture", "cannot read image"),
+    ("[shot\nframes = 3\n", "malformed TOML", ""),
+    ("[shot]\nframes = 3\nframes = 4\n", "malformed TOML", ""),
+]
+
+
+@pytest.mark.parametrize(("text", "key", "reason"), BAD_SHOTS)
+def test_bad_shot_is_rejected_with_file_key_reason_and_exit_2(tmp_path, capsys, text, key, reason):
+    (tmp_path / "garbage.png").write_bytes(b"this is not a png")
+    shot = write(tmp_path, text)
+    out = tmp_path / "out"
+    for command in (["check"], ["simulate", "--out", str(out)], ["preview", "--out", str(out)]):
+        assert main([command[0], str(shot), *command[1:]]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1, err
+        assert str(shot) in err and key in err and reason in err, err
+    assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.png", "shot.toml"]
+
+
+def test_missing_shot_file_is_a_clean_error(tmp_path, capsys):
+    assert main(["check", str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read shot file" in capsys.readouterr().err
+
+
+def test_check_prints_the_resolved_shot(tmp_path, capsys):
+    assert main(["check", str(write(tmp_path, SMALL))]) == 0
+    out = capsys.readouterr().out
+    assert 'name = "tiny"' in out and "max_speed = " in out and "[render]" in out
+
+
+def test_texture_path_is_relative_to_the_shot_file(tmp_path):
+    from PIL import Image
+
+    (tmp_path / "tex").mkdir()
+    Image.fromarray((np.arange(64 * 64).reshape(64, 64) % 251).astype(np.uint8)).save(tmp_path / "tex" / "t.png")
+    shot = load_shot(write(tmp_path, '[surface]\ntexture = "tex/t.png"\n'))
+    assert Path(shot.surface.texture) == (tmp_path / "tex" / "t.png").resolve()
+    assert shot.shot.name == "shot"  # default name: the file's stem
+
+
+def test_simulate_writes_the_documented_layout(tmp_path):
+    out = tmp_path / "out"
+    assert main(["simulate", str(write(tmp_path, SMALL)), "--out", str(out)]) == 0
+    files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
+    expected = ["shot.toml", "sim", "sim/manifest.json", "sim/normals.exr"]
+    expected += [f"sim/{kind}.{f:04d}.{ext}" for f in range(1, 5) for kind, ext in (("droplets", "npz"), ("trail", "exr"))]
+    assert files == sorted(expected)
+    table = read_droplets(out / "sim" / "droplets.0004.npz")
+    assert tuple(table) == DROPLET_FIELDS
+    assert table["id"].dtype == np.int64 and table["uv"].shape == (8, 2) and table["position"].shape == (8, 3)
+    assert table["alive"].dtype == bool
+    channels, _ = read_exr(out / "sim" / "trail.0004.exr")
+    assert list(channels) == ["Y"] and channels["Y"].dtype == np.float32
+    assert read_trail(out / "sim" / "trail.0004.exr").shape == (128, 128)
+    assert load_shot(out / "shot.toml") == load_shot(write(tmp_path, SMALL))  # the resolved shot round-trips
+
+
+def test_frames_option_and_default_output_folder(tmp_path, monkeypatch):
+    shot = write(tmp_path, SMALL)
+    monkeypatch.chdir(tmp_path)
+    assert main(["simulate", str(shot), "--frames", "2"]) == 0
+    assert sorted(p.name for p in (tmp_path / "outputs" / "tiny" / "sim").glob("droplets.*")) == [
+        "droplets.0001.npz",
+        "droplets.0002.npz",
+    ]
+
+
+def digest(folder: Path) -> dict[str, str]:
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()}
+
+
+def test_two_runs_give_byte_identical_output(tmp_path):
+    shot = write(tmp_path, SMALL.replace("count = 8", "count = 200"))
+    main(["simulate", str(shot), "--out", str(tmp_path / "a")])
+    main(["simulate", str(shot), "--out", str(tmp_path / "b")])
+    a, b = digest(tmp_path / "a"), digest(tmp_path / "b")
+    assert len(a) == 11 and a == b  # shot.toml, manifest, normals, 4 frames x (droplets, trail)
+    other_seed = write(tmp_path, SMALL.replace("count = 8", "count = 200").replace("seed = 1", "seed = 2"), "s2.toml")
+    main(["simulate", str(other_seed), "--out", str(tmp_path / "c")])
+    assert digest(tmp_path / "c")["sim/droplets.0004.npz"] != a["sim/droplets.0004.npz"]
+
+
+def test_preview_writes_png_and_animation(tmp_path):
+    from PIL import Image
+
+    out = tmp_path / "out"
+    assert main(["preview", str(write(tmp_path, SMALL)), "--out", str(out)]) == 0
+    png = Image.open(out / "preview.png")
+    assert png.size == (768, 768) and png.mode == "RGB"
+    gif = Image.open(out / "preview.gif")
+    assert gif.n_frames == 4
+
+
+def test_simulation_key_ignores_render_settings_but_not_physics():
+    shot = Shot()
+    assert shot.with_overrides("render", spp=1024).simulation_key() == shot.simulation_key()
+    assert shot.with_overrides("shot", frames=3).simulation_key() == shot.simulation_key()
+    assert shot.with_overrides("physics", affinity=1e-4).simulation_key() != shot.simulation_key()
