@@ -241,9 +241,9 @@ def _area_light(centre: np.ndarray, target: np.ndarray, size: tuple[float, float
 # The window's radiance at `radiance = 1`: it subtends about 0.3 sr from the surface, so this
 # gives a mid-grey wall an exposure comparable to the other light types.
 STUDIO_WINDOW_RADIANCE = 5.0
-# Sunsky radiance is physical (the sun ~ 1e7, the sky ~ 1e3 W m^-2 sr^-1 in Mitsuba's units);
-# scale it so `radiance = 1` exposes a sunlit surface at about the same level as the studio light.
-SUNSKY_EXPOSURE = 1.0 / 2000.0
+# Measured here: a sunlit white diffuse wall reads about 0.2, the blue sky 0.1-0.25 in Mitsuba's
+# sunsky units; twice that exposes a sunlit surface like the studio light at `radiance = 1`.
+SUNSKY_EXPOSURE = 2.0
 # Envmaps are authored Y up (lat-long, Mitsuba's convention); our world is Z up.
 ENVMAP_Y_UP_TO_Z_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
 
