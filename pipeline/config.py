@@ -168,7 +168,7 @@ class LightSection(_Section):
     """studio: a large window light plus a dim sky; sunsky; envmap (an image); constant."""
     radiance: float = Field(1.0, ge=0)
     """Scale of the light, 1 = a normally exposed frame (studio: window radiance / 5; constant: its
-    radiance; envmap: scale of the image; sunsky: scale of sun and sky, 1 = physical / 2000)."""
+    radiance; envmap: scale of the image; sunsky: scale of sun and sky, 1 = twice Mitsuba's units)."""
     environment: float = Field(0.15, ge=0)
     """studio: radiance of the dim uniform environment around the window."""
     window_size: tuple[PositiveFloat, PositiveFloat] = (0.6, 0.8)
