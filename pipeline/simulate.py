@@ -30,7 +30,7 @@ from .trail import SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
 def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
     """Bilinearly interpolated unit normal of a (rows, cols, 3) tangent-space map at (u, v).
 
@@ -58,7 +58,7 @@ def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float
     return nx * inv, ny * inv, nz * inv
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
 def gram_schmidt(
     fx: float, fy: float, fz: float, nx: float, ny: float, nz: float
 ) -> tuple[float, float, float]:
@@ -67,7 +67,7 @@ def gram_schmidt(
     return fx - fn * nx, fy - fn * ny, fz - fn * nz
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
 def substep(
     px: float, py: float, ux: float, uy: float, mass: float, normals: np.ndarray,
     width: float, height: float, gx: float, gy: float, gz: float,
@@ -103,7 +103,7 @@ def substep(
 CHUNK = 128
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy")
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "contract"})
 def advance_frame(
     x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, radius: np.ndarray,
     mass: np.ndarray, alive: np.ndarray, stamp_x: np.ndarray, stamp_y: np.ndarray,
@@ -164,7 +164,7 @@ def advance_frame(
                 stamp_x[i], stamp_y[i] = x[i], y[i]
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy")
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
 def _emit(segments, i, k, x0, y0, x1, y1, a) -> None:
     segments[i, k, 0] = x0
     segments[i, k, 1] = y0
@@ -317,7 +317,9 @@ class Simulation:
         travel = shot.physics.max_speed / shot.shot.fps
         spacing = shot.droplets.radius[0]
         self._capacity = int(min(shot.shot.substeps, math.ceil(travel / spacing))) + 2
-        self._retired = self.state.select(np.zeros(len(self.state.id), dtype=bool))
+        self._nobody = self.state.select(np.zeros(len(self.state.id), dtype=bool))
+        self._retired = self._nobody
+        self._segments = np.empty((len(self.state.id), self._capacity, SEGMENT_FIELDS))
         if trail:
             s = self.state
             # The wet spot under each droplet where it starts.
@@ -335,9 +337,12 @@ class Simulation:
     def step_frame(self) -> int:
         """Advance to the next frame; returns the number of droplet-substeps computed."""
         s, dyn = self.state, self.dynamics
-        work = int(s.alive.sum()) * self.shot.shot.substeps
-        segments = np.empty((len(s.id), self._capacity, SEGMENT_FIELDS))
-        counts = np.zeros(len(s.id), dtype=np.int64)
+        n = len(s.id)
+        work = n * self.shot.shot.substeps  # the state holds live droplets only
+        if self._segments.shape[0] < n:
+            self._segments = np.empty((n, self._capacity, SEGMENT_FIELDS))
+        segments = self._segments[:n]
+        counts = np.zeros(n, dtype=np.int64)
         advance_frame(
             s.x, s.y, s.vx, s.vy, s.radius, s.mass, s.alive, s.stamp_x, s.stamp_y, self._normals,
             dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
@@ -346,8 +351,11 @@ class Simulation:
         if self.trail_enabled:
             self._stamp(segments, counts)
         # Droplets that left this frame are reported once (alive = False), then dropped.
-        self._retired = s.select(~s.alive)
-        self.state = s.select(s.alive)
+        if s.alive.all():
+            self._retired = self._nobody
+        else:
+            self._retired = s.select(~s.alive)
+            self.state = s.select(s.alive)
         self.frame += 1
         return work
 

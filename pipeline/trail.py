@@ -24,7 +24,7 @@ def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
     return max(1, round(resolution * size[1] / longer)), max(1, round(resolution * size[0] / longer))
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=True)
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "contract"})
 def stamp_capsules(
     wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, width: float, height: float, bands: int
 ) -> None:
