@@ -74,6 +74,42 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench import bench_sim
 
         bench_sim()
+    if args.what == "render":
+        from .bench_render import bench_render
+
+        bench_render()
+    return 0
+
+
+# --- render stage commands (issue 3) --------------------------------------------------------
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .render import prepare_render, render_shot
+
+    shot, frames, variant, sim, paths = prepare_render(
+        args.shot, frames=args.frames, spp=args.spp, resolution=args.resolution, variant=args.variant,
+        out=args.out, sim=args.sim, progress=_progress_bar(f"simulate {args.shot.stem}"),
+    )
+    result = render_shot(
+        shot, paths, frames, variant, overwrite=args.overwrite, preview=args.preview,
+        progress=_progress_bar(f"render {shot.shot.name}"), sim=sim,
+    )
+    per_frame = sum(result.seconds) / max(len(result.seconds), 1)
+    print(
+        f"{len(result.rendered)} frames of {shot.shot.name} rendered into {paths.frames} "
+        f"({per_frame:.2f} s/frame, {variant}), {len(result.skipped)} already there"
+    )
+    if result.contact_sheet is not None:
+        print(result.contact_sheet)
+    return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from .variants import doctor_report
+
+    for line in doctor_report():
+        print(line)
     return 0
 
 
@@ -103,8 +139,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="output folder (default: outputs/<shot name>)")
     p.set_defaults(func=cmd_preview)
 
+    p = sub.add_parser("render", help="path-trace the simulated frames into EXR frames (Mitsuba 3)")
+    p.add_argument("shot", type=Path, metavar="SHOT")
+    p.add_argument("--frames", metavar="RANGE", help="frames to render: 1-48, 7 or 1,5,9-12 (default: all)")
+    p.add_argument("--spp", type=_positive_int, metavar="N", help="samples per pixel (default: the shot's)")
+    p.add_argument("--resolution", metavar="WxH", help="frame size in pixels, e.g. 640x360")
+    p.add_argument("--variant", metavar="V", help="auto|cuda|llvm|scalar (default: the shot's, auto)")
+    p.add_argument("--out", type=Path, help="output folder (default: outputs/<shot name>)")
+    p.add_argument("--sim", type=Path, metavar="DIR", help="render the simulation in DIR (never simulate)")
+    p.add_argument("--overwrite", action="store_true", help="render frames that already exist again")
+    p.add_argument("--preview", action="store_true", help="also write sRGB PNG previews and a contact sheet")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("doctor", help="print the variants, LLVM, GPU, threads and versions found")
+    p.set_defaults(func=cmd_doctor)
+
     p = sub.add_parser("bench", help="print performance figures")
-    p.add_argument("what", choices=["sim"], help="sim: droplet-substeps per second")
+    p.add_argument(
+        "what", choices=["sim", "render"],
+        help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling",
+    )
     p.set_defaults(func=cmd_bench)
     return parser
 

@@ -138,8 +138,8 @@ class RenderSection(_Section):
     aovs: bool = False
     """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
     transparent_shadows: bool = True
-    """sunsky: use the droplet-aware integrator whose shadow rays pass droplets with their Fresnel
-    transmittance (else plain `path`, where droplets cast black shadows under a sun)."""
+    """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
+    Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""
 
 
 class CameraSection(_Section):

@@ -7,7 +7,8 @@ water's Fresnel transmittance 1 - F at each interface, instead of being blocked.
 whose 0.5 degree disc BSDF sampling almost never finds through the glass, this is what keeps the
 surface under a droplet lit (platform.md, lighting). To keep energy counted once, light that a
 BSDF-sampled path reaches *through* a droplet after a non-delta vertex is left to that vertex's
-shadow ray; light seen through droplets from the camera or via droplet reflections stays.
+shadow ray, which then takes the full (not the MIS) weight; light seen through droplets from the
+camera or via droplet reflections stays.
 """
 
 from __future__ import annotations
@@ -41,10 +42,14 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         self.rr_depth = int(props.get("rr_depth", 5))
         self.eta = float(props.get("eta", 1.333 / 1.000277))
 
-    def shadow_transmittance(self, scene: mi.Scene, si: mi.SurfaceInteraction3f, ds: mi.DirectionSample3f, active):
-        """Fraction of the light from ds that reaches si: 0 behind opaque shapes, prod(1 - F)
-        through droplets (straight through: reciprocity makes the exit Fresnel equal the entry's)."""
+    def shadow_transmittance(
+        self, scene: mi.Scene, si: mi.SurfaceInteraction3f, ds: mi.DirectionSample3f, active
+    ):
+        """(T, crossed): the fraction of the light from ds that reaches si (0 behind opaque shapes,
+        prod(1 - F) through droplets: straight through, and reciprocity makes the exit Fresnel equal
+        the entry's), and whether the shadow ray crossed a droplet."""
         T = mi.Float(1.0)
+        crossed = mi.Bool(False)
         ray = si.spawn_ray_to(ds.p)
         alive = mi.Bool(active)
         for _ in range(SHADOW_PASSES):
@@ -55,9 +60,10 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             fresnel = mi.fresnel(cos_i, self.eta)[0]
             T = dr.select(drop, T * (1.0 - fresnel), dr.select(blocked, 0.0, T))
             alive &= drop
+            crossed |= drop
             ray = mi.Ray3f(hit.spawn_ray_to(ds.p))
         # Still inside a stack of drops after SHADOW_PASSES: call it blocked (rare, and dark anyway).
-        return dr.select(alive, 0.0, T)
+        return dr.select(alive, 0.0, T), crossed
 
     @dr.syntax
     def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -92,14 +98,18 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
             active_em &= ds.pdf != 0.0
-            transmittance = self.shadow_transmittance(scene, si, ds, active_em)
+            transmittance, crossed = self.shadow_transmittance(scene, si, ds, active_em)
             wo = si.to_local(ds.d)
             bsdf_value, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
-            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
+            # Light through a droplet is this shadow ray's alone (BSDF samples that refract
+            # through water to an emitter are not counted below), so it takes the full weight.
+            mis_em = dr.select(ds.delta | crossed, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
             L = dr.select(active_em, dr.fma(beta, bsdf_value * em_weight * mis_em * transmittance, L), L)
 
             # BSDF sampling.
-            bsdf_sample, bsdf_weight = bsdf.sample(bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next)
+            bsdf_sample, bsdf_weight = bsdf.sample(
+                bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next
+            )
             ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
             delta = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.Delta)
             refracted = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.DeltaTransmission)
@@ -154,7 +164,9 @@ def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
         mask = np.zeros((height, width), dtype=np.float32)
         for y in range(height):
             for x in range(width):
-                ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f((x + 0.5) / width, (y + 0.5) / height), mi.Point2f(0.5))
+                ray, _ = sensor.sample_ray(
+                    0.0, 0.5, mi.Point2f((x + 0.5) / width, (y + 0.5) / height), mi.Point2f(0.5)
+                )
                 si = scene.ray_intersect(ray)
                 mask[y, x] = float(bool(_is_droplet(si, ray)))
         return mask

@@ -44,7 +44,9 @@ def parse_frames(text: str | None, total: int) -> list[int]:
             a = int(lo)
             b = int(hi) if sep else a
         except ValueError:
-            raise InputError(f"--frames: cannot read {text!r} (expected e.g. 1-48 or 3 or 1,5,9-12)") from None
+            raise InputError(
+                f"--frames: cannot read {text!r} (expected e.g. 1-48 or 3 or 1,5,9-12)"
+            ) from None
         if a < 1 or b < a:
             raise InputError(f"--frames: bad range {part.strip()!r} (frames start at 1, ranges ascend)")
         if b > total:
@@ -68,7 +70,6 @@ def frame_attributes(shot: Shot, frame: int, spp: int, seed: int, variant: str) 
         "variant": variant,
         "pipelineVersion": f"droplets {__version__}",
         "mitsubaVersion": mi.__version__,
-        "owner": "droplets render stage",
     }
 
 
@@ -82,8 +83,11 @@ def exr_channels(image: np.ndarray, mask: np.ndarray | None) -> dict[str, np.nda
     if image.shape[-1] > 4:
         alpha = image[..., 3]
         depth = image[..., 4].astype(np.float32)
-        # No hit has no depth: far away, as compositors read Z (Mitsuba reports 0 there).
-        channels["Z"] = np.where(alpha > 0, depth, np.inf).astype(np.float32)
+        # The film averages depth over all of a pixel's samples, misses counting 0: dividing by
+        # the coverage (alpha) gives the mean depth of the hits. No hit: far away, as compositors
+        # read Z.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            channels["Z"] = np.where(alpha > 1e-4, depth / alpha, np.inf).astype(np.float32)
         for i, axis in enumerate("XYZ"):
             channels[f"N.{axis}"] = image[..., 5 + i].astype(np.float16)
         for i, c in enumerate("RGB"):
@@ -130,7 +134,9 @@ def contact_sheet(pngs: Sequence[Path], path: Path, columns: int = 6, thumb_widt
     sheet = np.full((rows * (h + gap) + gap, cols * (w + gap) + gap, 3), 24, dtype=np.uint8)
     for i, t in enumerate(thumbs):
         r, c = divmod(i, cols)
-        sheet[gap + r * (h + gap) : gap + r * (h + gap) + h, gap + c * (w + gap) : gap + c * (w + gap) + w] = t[:h, :w]
+        sheet[
+            gap + r * (h + gap) : gap + r * (h + gap) + h, gap + c * (w + gap) : gap + c * (w + gap) + w
+        ] = t[:h, :w]
     write_png(path, sheet)
     return path
 
@@ -151,7 +157,9 @@ class RenderResult:
 class ShotRenderer:
     """One loaded scene for a shot; `render_frame(f)` updates it to frame f and renders."""
 
-    def __init__(self, shot: Shot, paths: ShotPaths, frames: Sequence[int], variant: str, surface: Surface | None = None):
+    def __init__(
+        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: Surface | None = None
+    ):
         import mitsuba as mi
 
         from .scene import FrameUpdater, frame_data, scene_dict
@@ -159,13 +167,13 @@ class ShotRenderer:
         mi.set_variant(variant)
         self.mi = mi
         self.shot = shot
-        self.paths = paths
+        self.sim = sim
         self.variant = variant
         self.surface = surface if surface is not None else build_surface(shot.surface)
         self._frame_data = frame_data
         # The pool holds the most droplets any frame of this batch shows, so the scene's shape
         # (and with it the compiled kernels) stays the same for the whole batch.
-        self.pool_size = max((int(read_droplets(paths.droplets(f))["alive"].sum()) for f in frames), default=0)
+        self.pool_size = max((int(read_droplets(sim.droplets(f))["alive"].sum()) for f in frames), default=0)
         first = self.frame_data(frames[0])
         self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
@@ -173,7 +181,10 @@ class ShotRenderer:
 
     def frame_data(self, frame: int):
         return self._frame_data(
-            self.shot, self.surface, read_droplets(self.paths.droplets(frame)), read_trail(self.paths.trail(frame))
+            self.shot,
+            self.surface,
+            read_droplets(self.sim.droplets(frame)),
+            read_trail(self.sim.trail(frame)),
         )
 
     def update(self, frame: int) -> None:
@@ -201,8 +212,10 @@ def render_shot(
     overwrite: bool = False,
     preview: bool = False,
     progress: Callable[[int, int], None] | None = None,
+    sim: ShotPaths | None = None,
 ) -> RenderResult:
-    """Render `frames` of a simulated shot into paths.frames; returns what was done."""
+    """Render `frames` of a simulated shot (simulation in `sim`, default `paths`) into
+    paths.frames; returns what was done."""
     result = RenderResult(variant=variant)
     todo = [f for f in frames if overwrite or not paths.frame(shot.shot.name, f).exists()]
     result.skipped = [f for f in frames if f not in todo]
@@ -210,7 +223,7 @@ def render_shot(
     if progress is not None:
         progress(0, len(todo))
     if todo:
-        renderer = ShotRenderer(shot, paths, todo, variant)
+        renderer = ShotRenderer(shot, sim if sim is not None else paths, todo, variant)
         spp = shot.render.spp
         for done, frame in enumerate(todo, start=1):
             start = time.perf_counter()
@@ -249,3 +262,77 @@ def _remove_stale_partials(paths: ShotPaths) -> None:
     if paths.frames.is_dir():
         for tmp in paths.frames.glob(".*.partial"):
             tmp.unlink(missing_ok=True)
+
+
+# --- the command's input, checked before anything is written ---------------------------------
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        size = (int(width), int(height))
+    except ValueError:
+        size = (0, 0)
+    if not sep or min(size) < 1:
+        raise InputError(f"--resolution: cannot read {text!r} (expected WIDTHxHEIGHT, e.g. 640x360)")
+    return size
+
+
+def prepare_render(
+    shot_path: Path,
+    frames: str | None = None,
+    spp: int | None = None,
+    resolution: str | None = None,
+    variant: str | None = None,
+    out: Path | None = None,
+    sim: Path | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[Shot, list[int], str, ShotPaths, ShotPaths]:
+    """Load and check everything `droplets render` needs, then make the simulation current.
+
+    Returns (shot, frames, variant, simulation paths, output paths). Every input error is an
+    InputError raised before anything is written; with `sim` the simulation is never run.
+    """
+    from pydantic import ValidationError
+
+    from .config import load_shot
+    from .stages import ensure_simulation, read_manifest, shot_paths
+    from .variants import choose_variant
+
+    shot = load_shot(shot_path)
+    render_overrides: dict[str, Any] = {}
+    if spp is not None:
+        render_overrides["spp"] = spp
+    if resolution is not None:
+        render_overrides["resolution"] = parse_resolution(resolution)
+    if variant is not None:
+        render_overrides["variant"] = variant
+    if variant is not None and variant not in ("auto", "cuda", "llvm", "scalar"):
+        raise InputError(f"--variant: unknown variant {variant!r} (choose one of auto, cuda, llvm, scalar)")
+    if render_overrides:
+        try:
+            shot = shot.with_overrides("render", **render_overrides)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            raise InputError(f"--{err['loc'][-1] if err['loc'] else 'render'}: {err['msg']}") from None
+    frame_list = parse_frames(frames, shot.shot.frames)
+    chosen = choose_variant(shot.render.variant)
+    paths = shot_paths(shot, out)
+    if sim is None:
+        ensure_simulation(shot, paths, max(frame_list), progress)
+        return shot, frame_list, chosen, paths, paths
+    sim_paths = ShotPaths(Path(sim))
+    if not sim_paths.root.is_dir():
+        raise InputError(f"--sim {sim}: no such directory")
+    if not sim_paths.sim.is_dir():
+        sim_paths = ShotPaths(sim_paths.root.parent) if sim_paths.root.name == "sim" else sim_paths
+    manifest = read_manifest(sim_paths)
+    if manifest is None:
+        raise InputError(f"--sim {sim}: no simulation output there (run `droplets simulate SHOT --out DIR`)")
+    if manifest.get("simulation_key") != shot.simulation_key():
+        raise InputError(f"--sim {sim}: simulated from other settings than {shot_path} (simulate it again)")
+    if manifest.get("frames", 0) < max(frame_list):
+        raise InputError(
+            f"--sim {sim}: has {manifest.get('frames', 0)} frames, frame {max(frame_list)} asked for"
+        )
+    return shot, frame_list, chosen, sim_paths, paths

@@ -90,7 +90,9 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return (top * (1 - ty) + bottom * ty).astype(np.float32)
 
 
-def frame_data(shot: Shot, surface: Surface, droplets: dict[str, np.ndarray], wetness: np.ndarray) -> FrameData:
+def frame_data(
+    shot: Shot, surface: Surface, droplets: dict[str, np.ndarray], wetness: np.ndarray
+) -> FrameData:
     """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6)."""
     alive = np.asarray(droplets["alive"], dtype=bool)
     a = np.asarray(droplets["radius"], dtype=np.float64)[alive]
@@ -279,9 +281,15 @@ def _lights(shot: Shot) -> dict[str, Any]:
             year, month, day = light.date
             minutes = (light.hour % 1.0) * 60
             sky.update(
-                latitude=light.latitude, longitude=light.longitude, timezone=light.timezone,
-                year=year, month=month, day=day, hour=int(light.hour),
-                minute=int(minutes), second=(minutes % 1.0) * 60,
+                latitude=light.latitude,
+                longitude=light.longitude,
+                timezone=light.timezone,
+                year=year,
+                month=month,
+                day=day,
+                hour=int(light.hour),
+                minute=int(minutes),
+                second=(minutes % 1.0) * 60,
             )
         out["sky"] = sky
         if light.fill > 0:
@@ -297,7 +305,7 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     """`path` (or the droplet-aware `droplet_path` under a sun) with the shot's depth; wrapped in
     `aov` for depth, shading normal and albedo when aovs are asked for."""
     kind = "path"
-    if shot.light.type == "sunsky" and shot.render.transparent_shadows:
+    if shot.render.transparent_shadows:
         from .integrators import register
 
         kind = register()
@@ -310,11 +318,15 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
 AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
 
 
-def scene_dict(shot: Shot, surface: Surface, first: FrameData, pool_size: int, aovs: bool | None = None) -> dict:
+def scene_dict(
+    shot: Shot, surface: Surface, first: FrameData, pool_size: int, aovs: bool | None = None
+) -> dict:
     """The whole scene for `mi.load_dict`, with `pool_size` droplet spheres (the first frame's
     droplets placed, the rest parked). Needs a Mitsuba variant set (transforms, tensors)."""
     if pool_size < len(first.radii):
-        raise ValueError(f"pool of {pool_size} spheres is smaller than the frame's {len(first.radii)} droplets")
+        raise ValueError(
+            f"pool of {pool_size} spheres is smaller than the frame's {len(first.radii)} droplets"
+        )
     aovs = shot.render.aovs if aovs is None else aovs
     scene: dict[str, Any] = {
         "type": "scene",
@@ -340,7 +352,11 @@ def scene_dict(shot: Shot, surface: Surface, first: FrameData, pool_size: int, a
     for i in range(pool_size):
         placed = i < len(first.radii)
         m = sphere_matrix(first.centres[i], first.radii[i]) if placed else sphere_matrix(parked, PARK_RADIUS)
-        scene[drop_key(i)] = {"type": "sphere", "to_world": _matrix(m), "bsdf": {"type": "ref", "id": "water"}}
+        scene[drop_key(i)] = {
+            "type": "sphere",
+            "to_world": _matrix(m),
+            "bsdf": {"type": "ref", "id": "water"},
+        }
     return scene
 
 

@@ -12,7 +12,6 @@ import json
 import os
 import subprocess
 import sys
-import warnings
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import metadata
@@ -33,12 +32,20 @@ import mitsuba as mi
 mi.set_variant("llvm_ad_rgb")
 version = ".".join(map(str, dr.detail.llvm_version())) if hasattr(dr.detail, "llvm_version") else "?"
 print(json.dumps({"llvm_version": version}), flush=True)
-scene = mi.load_dict({"type": "scene", "s": {"type": "sphere"}, "e": {"type": "constant"},
-    "sensor": {"type": "perspective", "to_world": mi.ScalarTransform4f().look_at([0, 0, 4], [0, 0, 0], [0, 1, 0]),
-               "film": {"type": "hdrfilm", "width": 4, "height": 4}}})
+camera = mi.ScalarTransform4f().look_at([0, 0, 4], [0, 0, 0], [0, 1, 0])
+scene = mi.load_dict({
+    "type": "scene", "integrator": {"type": "path"}, "s": {"type": "sphere"}, "e": {"type": "constant"},
+    "sensor": {"type": "perspective", "to_world": camera,
+               "film": {"type": "hdrfilm", "width": 4, "height": 4}},
+})
 img = mi.render(scene, spp=1)
 dr.eval(img)
 print(json.dumps({"llvm": True}), flush=True)
+try:  # which libLLVM the dynamic loader gave drjit
+    libs = {ln.split()[-1] for ln in open("/proc/self/maps") if "libLLVM" in ln}
+    print(json.dumps({"llvm_library": ", ".join(sorted(libs))}), flush=True)
+except OSError:
+    pass
 """
 
 
@@ -48,6 +55,7 @@ class Probe:
     llvm: bool
     llvm_version: str | None
     llvm_error: str | None
+    llvm_library: str | None = None
 
 
 @lru_cache(maxsize=1)
@@ -70,7 +78,13 @@ def probe() -> Probe:
     if not found.get("llvm"):
         lines = [ln for ln in err.splitlines() if ln.strip()]
         error = (lines[-1] if lines else f"probe exited with status {rc}")[:300]
-    return Probe(bool(found.get("cuda")), bool(found.get("llvm")), found.get("llvm_version"), error)
+    return Probe(
+        bool(found.get("cuda")),
+        bool(found.get("llvm")),
+        found.get("llvm_version"),
+        error,
+        found.get("llvm_library"),
+    )
 
 
 def choose_variant(requested: str) -> str:
@@ -86,16 +100,19 @@ def choose_variant(requested: str) -> str:
         return VARIANTS["cuda"]
     if requested == "llvm":
         if not found.llvm:
-            raise InputError(f"variant llvm: the LLVM backend failed its probe ({found.llvm_error}); {_LLVM_FIX}")
+            raise InputError(
+                f"variant llvm: the LLVM backend failed its probe ({found.llvm_error}); {_LLVM_FIX}"
+            )
         return VARIANTS["llvm"]
     if found.cuda:
         return VARIANTS["cuda"]
     if found.llvm:
         return VARIANTS["llvm"]
-    warnings.warn(
-        f"rendering with scalar_rgb (many times slower): llvm_ad_rgb failed its probe "
-        f"({found.llvm_error}); {_LLVM_FIX}",
-        stacklevel=2,
+    # One line on stderr, like the CLI's errors (a Python warning would print two).
+    print(
+        f"droplets: warning: rendering with scalar_rgb (many times slower): llvm_ad_rgb failed its "
+        f"probe ({found.llvm_error}); {_LLVM_FIX}",
+        file=sys.stderr,
     )
     return VARIANTS["scalar"]
 
@@ -109,13 +126,26 @@ def _llvm_library() -> str:
         return f"{override} (DRJIT_LIBLLVM_PATH)"
     import glob
 
-    found = sorted(glob.glob("/usr/lib/x86_64-linux-gnu/libLLVM*.so*") + glob.glob("/usr/lib/llvm-*/lib/libLLVM*.so*"))
+    found = sorted(
+        glob.glob("/usr/lib/x86_64-linux-gnu/libLLVM*.so*") + glob.glob("/usr/lib/llvm-*/lib/libLLVM*.so*")
+    )
     return ", ".join(found) if found else "none found"
 
 
 DEPENDENCIES = (
-    "mitsuba", "drjit", "numpy", "numba", "OpenEXR", "colour-science", "scikit-image", "scipy",
-    "imageio", "pillow", "pydantic", "tomli-w", "tqdm",
+    "mitsuba",
+    "drjit",
+    "numpy",
+    "numba",
+    "OpenEXR",
+    "colour-science",
+    "scikit-image",
+    "scipy",
+    "imageio",
+    "pillow",
+    "pydantic",
+    "tomli-w",
+    "tqdm",
 )
 
 
@@ -132,6 +162,7 @@ def doctor_report() -> list[str]:
     lines.append(f"GPU (CUDA backend usable): {'yes' if found.cuda else 'no'}")
     llvm = "usable" if found.llvm else f"NOT usable: {found.llvm_error}"
     lines.append(f"LLVM backend: {llvm}; libLLVM version {found.llvm_version or '?'}")
+    lines.append(f"libLLVM drjit loaded: {found.llvm_library or 'none'}")
     lines.append(f"libLLVM libraries on this machine: {_llvm_library()}")
     try:
         auto = choose_variant("auto")

@@ -1,0 +1,349 @@
+"""The render scene (pipeline/scene.py): the dict without rendering, then what Mitsuba sees.
+
+Renders are tiny (<= 96x54, <= 32 spp, fixed seeds). Each image check is paired with a deliberately
+broken variant (flipped normal map, ior 1, swapped roughness, a per-frame constant change) that the
+same check must reject, so none of them can pass by construction.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.config import Shot, parse_shot, surface_frame
+from pipeline.frames import ShotPaths, write_droplets, write_trail
+from pipeline.simulate import sample_normals_numpy
+from pipeline.surface import Surface, build_surface, decode_normals, encode_normals, tangent_normals
+
+RES = (96, 54)
+
+
+def small_shot(**sections) -> Shot:
+    data = {
+        "shot": {"name": "unit", "frames": 4, "seed": 1},
+        "surface": {"texture": "brick", "size": [0.2, 0.2], "tilt": 90},
+        "trail": {"resolution": 64},
+        "render": {"resolution": list(RES), "spp": 16},
+    }
+    for name, values in sections.items():
+        data.setdefault(name, {}).update(values)
+    return parse_shot(data)
+
+
+def droplet_table(uv: np.ndarray, radius: np.ndarray, shot: Shot, alive=None) -> dict[str, np.ndarray]:
+    """A droplet frame (model.md section 7) at surface coordinates uv (n, 2)."""
+    x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
+    w, h = shot.surface.size
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    n = len(uv)
+    position = ((uv[:, 0] - 0.5) * w)[:, None] * x_axis + ((uv[:, 1] - 0.5) * h)[:, None] * v_axis
+    return {
+        "id": np.arange(n, dtype=np.int64),
+        "uv": uv,
+        "position": position,
+        "velocity": np.zeros((n, 3)),
+        "radius": np.asarray(radius, dtype=np.float64),
+        "mass": np.ones(n),
+        "alive": np.ones(n, bool) if alive is None else np.asarray(alive, bool),
+    }
+
+
+def first_frame(shot: Shot, surface: Surface, uv, radius, wetness=None):
+    from pipeline.scene import frame_data
+
+    wet = np.zeros((64, 64), np.float32) if wetness is None else wetness
+    return frame_data(shot, surface, droplet_table(np.asarray(uv), np.asarray(radius), shot), wet)
+
+
+def transform_point(matrix, p) -> np.ndarray:
+    m = np.array(matrix.matrix, dtype=np.float64)
+    return (m @ np.append(p, 1.0))[:3]
+
+
+# --- the dictionary ------------------------------------------------------------------------------
+
+
+def test_scene_dict_plugins_sizes_and_transforms(render_variant):
+    from pipeline.droplet import centre_depth, sphere_radius
+    from pipeline.scene import PARK_RADIUS, drop_key, scene_dict
+
+    shot = small_shot(droplets={"contact_angle": 60.0})
+    surface = build_surface(shot.surface)
+    radii = np.array([0.002, 0.004])
+    first = first_frame(shot, surface, [[0.3, 0.7], [0.6, 0.2]], radii)
+    d = scene_dict(shot, surface, first, pool_size=5)
+
+    assert d["integrator"] == {"type": "droplet_path", "max_depth": 12}
+    assert d["sensor"]["type"] == "perspective"
+    assert (d["sensor"]["film"]["width"], d["sensor"]["film"]["height"]) == RES
+    rect = d["surface"]
+    assert rect["type"] == "rectangle" and rect["bsdf"]["type"] == "normalmap"
+    principled = rect["bsdf"]["bsdf"]
+    assert principled["type"] == "principled"
+    nm = np.array(rect["bsdf"]["normalmap"]["data"])
+    assert nm.shape == surface.normal_map.shape and rect["bsdf"]["normalmap"]["raw"]
+    # Mitsuba reads row 0 at v = 0, our maps keep v = 1 in row 0: the data must arrive flipped.
+    np.testing.assert_array_equal(nm[0], surface.normal_map[-1])
+    assert np.array(principled["roughness"]["data"]).shape == (64, 64, 1)
+    assert np.array(principled["base_color"]["data"]).shape == surface.albedo.shape
+
+    # Rectangle corners land on the surface's corners: local x -> +u, local y -> +v (up the wall).
+    m = rect["to_world"]
+    np.testing.assert_allclose(transform_point(m, [1, 1, 0]), [0.1, 0.0, 0.1], atol=1e-6)
+    np.testing.assert_allclose(transform_point(m, [-1, -1, 0]), [-0.1, 0.0, -0.1], atol=1e-6)
+    np.testing.assert_allclose(transform_point(m, [0, 0, 1]), [0.0, -1.0, 0.0], atol=1e-6)
+
+    # Spheres: R = a / sin(theta), centre R cos(theta) behind the surface (model.md section 5).
+    drops = [k for k in d if k.startswith("drop")]
+    assert len(drops) == 5 and all(d[k]["type"] == "sphere" for k in drops)
+    assert d["water"] == {"type": "dielectric", "int_ior": 1.333, "ext_ior": pytest.approx(1.000277)}
+    normal = np.array(surface_frame(90)[2])
+    for i, a in enumerate(radii):
+        tw = np.array(d[drop_key(i)]["to_world"].matrix, dtype=np.float64)
+        assert tw[0, 0] == pytest.approx(sphere_radius(a, 60.0), rel=1e-6)
+        expected = first.centres[i]
+        np.testing.assert_allclose(tw[:3, 3], expected, atol=1e-7)
+        # The centre sits R cos(theta) behind the surface point, along -N'.
+        assert np.dot(tw[:3, 3], normal) == pytest.approx(-centre_depth(a, 60.0), abs=1e-7)
+    for i in range(2, 5):  # parked: tiny and behind the (opaque) surface
+        tw = np.array(d[drop_key(i)]["to_world"].matrix, dtype=np.float64)
+        assert tw[0, 0] == pytest.approx(PARK_RADIUS) and np.dot(tw[:3, 3], normal) < 0
+
+    with pytest.raises(ValueError, match="pool"):
+        scene_dict(shot, surface, first, pool_size=1)
+
+
+def test_default_camera_frames_the_surface_and_thin_lens_when_asked(render_variant):
+    from pipeline.scene import camera_placement, scene_dict
+
+    for tilt in (90.0, 45.0, 0.0):
+        shot = small_shot(surface={"tilt": tilt, "size": [0.4, 0.3]})
+        place = camera_placement(shot)
+        view = (place.target - place.origin) / np.linalg.norm(place.target - place.origin)
+        right = np.cross(view, place.up)
+        right /= np.linalg.norm(right)
+        up = np.cross(right, view)
+        tan_x = math.tan(math.radians(shot.camera.fov / 2))
+        tan_y = tan_x * RES[1] / RES[0]
+        x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(tilt))
+        extents = []
+        for su in (-0.2, 0.2):
+            for sv in (-0.15, 0.15):
+                rel = su * x_axis + sv * v_axis - place.origin
+                depth = rel @ view
+                extents.append(max(abs(rel @ right / depth) / tan_x, abs(rel @ up / depth) / tan_y))
+        # Every corner is in view and the surface fills the frame (within the framing margin).
+        assert max(extents) < 1.0 and max(extents) > 0.9
+
+    shot = small_shot(camera={"aperture": 0.005, "focus_distance": 0.8})
+    d = scene_dict(
+        shot, build_surface(shot.surface), first_frame(shot, build_surface(shot.surface), [], []), 0
+    )
+    assert d["sensor"]["type"] == "thinlens"
+    assert d["sensor"]["aperture_radius"] == 0.005 and d["sensor"]["focus_distance"] == 0.8
+
+
+@pytest.mark.parametrize(
+    ("light", "expect"),
+    [
+        ({"type": "studio"}, {"window": "rectangle", "sky": "constant"}),
+        ({"type": "constant"}, {"sky": "constant"}),
+        ({"type": "sunsky", "sun_direction": (0.3, -0.8, 0.5)}, {"sky": "sunsky"}),
+        ({"type": "sunsky", "fill": 0.3}, {"sky": "sunsky", "window": "rectangle"}),
+    ],
+)
+def test_lights_from_the_shot(render_variant, light, expect):
+    from pipeline.scene import scene_dict
+
+    shot = small_shot(light=light)
+    surface = build_surface(shot.surface)
+    d = scene_dict(shot, surface, first_frame(shot, surface, [], []), 0)
+    found = {k: d[k]["type"] for k in ("window", "sky") if k in d}
+    assert found == expect
+    if "window" in expect:
+        assert d["window"]["emitter"]["type"] == "area"
+    # The droplet-aware integrator by default (black droplets under a sun otherwise), `path` on request.
+    assert d["integrator"]["type"] == "droplet_path"
+    plain = small_shot(light=light, render={"transparent_shadows": False})
+    assert scene_dict(plain, surface, first_frame(plain, surface, [], []), 0)["integrator"]["type"] == "path"
+
+
+# --- what Mitsuba sees -------------------------------------------------------------------------
+
+
+def analytic_surface(shot: Shot, rows: int = 48, cols: int = 48, flip: bool = False) -> Surface:
+    """A smooth height field that is asymmetric in both u and v (slopes up to ~20 degrees)."""
+    w, h = shot.surface.size
+    v = 1.0 - (np.arange(rows) + 0.5) / rows
+    u = (np.arange(cols) + 0.5) / cols
+    uu, vv = np.meshgrid(u, v)
+    height = (
+        0.006 * np.sin(2 * np.pi * 1.3 * uu + 0.4) + 0.02 * (vv - 0.2) ** 2 + 0.003 * np.sin(2 * np.pi * vv)
+    )
+    normals = tangent_normals(height, (w, h))
+    encoded = encode_normals(normals)
+    if flip:  # the bug the test guards against: map rows not flipped on the way in
+        encoded = encoded[::-1]
+    albedo = np.full((rows, cols, 3), 0.5, np.float32)
+    return Surface(
+        albedo=albedo, height=height, normal_map=encoded, normals=decode_normals(encode_normals(normals))
+    )
+
+
+def shading_normal_error(shot: Shot, surface: Surface, reference: Surface) -> float:
+    """Median angle (degrees) between Mitsuba's sh_normal and the simulation's normal at the
+    pixel's uv, over pixels well inside the surface."""
+    import mitsuba as mi
+
+    from pipeline.scene import scene_dict
+
+    d = scene_dict(shot, surface, first_frame(shot, surface, [], []), 0)
+    d["integrator"] = {"type": "aov", "aovs": "uv:uv,n:sh_normal"}
+    # A box filter keeps each pixel's uv and normal the average over that pixel only.
+    d["sensor"]["film"]["rfilter"] = {"type": "box"}
+    img = np.array(mi.render(mi.load_dict(d), spp=16, seed=3))
+    uv, n = img[..., -5:-3], img[..., -3:]
+    inside = np.all((uv > 0.06) & (uv < 0.94), axis=-1)
+    assert inside.sum() > 400
+    ts = sample_normals_numpy(
+        reference.normals, uv[inside, 0].astype(np.float64), uv[inside, 1].astype(np.float64)
+    )
+    x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
+    world = ts[:, :1] * x_axis + ts[:, 1:2] * v_axis + ts[:, 2:] * normal
+    got = n[inside] / np.linalg.norm(n[inside], axis=-1, keepdims=True)
+    return float(np.median(np.degrees(np.arccos(np.clip(np.sum(got * world, axis=-1), -1, 1)))))
+
+
+@pytest.mark.parametrize("tilt", [90.0, 30.0])
+def test_render_sees_the_simulations_normals(render_variant, tilt):
+    shot = small_shot(surface={"tilt": tilt})
+    good = analytic_surface(shot)
+    # Tolerance: normals vary within a pixel footprint (~0.2 deg here) and are stored as float32.
+    assert shading_normal_error(shot, good, good) < 0.5
+    # The same comparison rejects a normal map whose rows reach Mitsuba unflipped.
+    assert shading_normal_error(shot, analytic_surface(shot, flip=True), good) > 3.0
+
+
+def write_sim(tmp: Path, shot: Shot, frames: list[dict], wetness: np.ndarray) -> ShotPaths:
+    paths = ShotPaths(tmp)
+    paths.sim.mkdir(parents=True, exist_ok=True)
+    for f, table in enumerate(frames, start=1):
+        write_droplets(paths.droplets(f), **table)
+        write_trail(paths.trail(f), wetness)
+    return paths
+
+
+def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path):
+    import drjit as dr
+
+    from pipeline.render import ShotRenderer
+
+    if not render_variant.startswith(("llvm", "cuda")):
+        pytest.skip("kernel history exists only in the JIT variants")
+    shot = small_shot(render={"resolution": [64, 36], "spp": 4})
+    # Droplets come and go: 3, then 1, then 4, then 0 on the surface (the pool holds 4).
+    tables = [
+        droplet_table([[0.3, 0.6], [0.5, 0.5], [0.7, 0.4]], [0.003] * 3, shot),
+        droplet_table([[0.5, 0.45]], [0.004], shot),
+        droplet_table(
+            [[0.2, 0.2], [0.4, 0.3], [0.6, 0.35], [0.8, 0.3], [0.5, 0.9]],
+            [0.003] * 5,
+            shot,
+            alive=[1, 1, 1, 1, 0],
+        ),
+        droplet_table([[0.5, 0.5]], [0.003], shot, alive=[0]),
+    ]
+    wet = np.zeros((64, 64), np.float32)
+    wet[:, 20:30] = 1.0
+    paths = write_sim(tmp_path, shot, tables, wet)
+    renderer = ShotRenderer(shot, paths, [1, 2, 3, 4], render_variant)
+    assert renderer.pool_size == 4
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        renderer.render_frame(1)
+        dr.kernel_history()  # clear: frame 1 may compile
+        for frame in (2, 3, 4):
+            renderer.render_frame(frame)
+            launched = dr.kernel_history([dr.KernelType.JIT])
+            assert launched, "no kernel ran"
+            assert all(k["cache_hit"] for k in launched), f"frame {frame} compiled a new kernel"
+        # The detector works: baking a new constant (the water's eta) into the kernel recompiles.
+        renderer.updater.params["water.eta"] = 1.41
+        renderer.updater.params.update()
+        renderer.render_frame(4)
+        assert not all(k["cache_hit"] for k in dr.kernel_history([dr.KernelType.JIT]))
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+def render_single(
+    shot: Shot, surface: Surface, uv, radius, wetness=None, spp: int = 32, seed: int = 5
+) -> np.ndarray:
+    import mitsuba as mi
+
+    from pipeline.scene import scene_dict
+
+    first = first_frame(shot, surface, uv, radius, wetness)
+    scene = mi.load_dict(scene_dict(shot, surface, first, len(first.radii)))
+    return np.array(mi.render(scene, spp=spp, seed=seed))[..., :3]
+
+
+def refraction_change(ior: float) -> tuple[float, float]:
+    """How much one large cap changes the pixels under it and far from it, in units of the
+    Monte Carlo noise there (the same frame without the drop, rendered with another seed)."""
+    shot = small_shot(droplets={"ior": ior, "contact_angle": 80.0})
+    surface = build_surface(shot.surface)
+    with_drop = render_single(shot, surface, [[0.5, 0.5]], [0.02])
+    without = render_single(shot, surface, [], [])
+    reseeded = render_single(shot, surface, [], [], seed=6)
+    h, w = with_drop.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    # The cap (radius 0.02 m of a 0.2 m wall filling ~0.94 of the frame height) spans ~5 px.
+    r = np.hypot(xx - w / 2 + 0.5, yy - h / 2 + 0.5)
+    under, far = r < 3.5, r > 12
+    change = np.abs(with_drop - without).mean(axis=-1)
+    noise = np.abs(reseeded - without).mean(axis=-1)
+    return float(change[under].mean() / noise[under].mean()), float(change[far].mean() / noise[far].mean())
+
+
+def test_a_droplet_refracts_the_surface_behind_it(render_variant):
+    under, far = refraction_change(1.333)
+    # Under the cap the change is several times the noise; far away the same seed gives the
+    # same samples, so only light the drop redirects changes anything (well under the noise).
+    assert under > 2.5 and far < 0.3
+    # An index-matched drop (ior ~ air) bends nothing: the same check must see only noise.
+    under_matched, _ = refraction_change(1.0003)
+    assert under_matched < 1.5
+
+
+def gloss_ratio(wet_roughness: float, dry_roughness: float) -> float:
+    """Brightness of a wet stripe under the window relative to the same pixels dry, divided by
+    the same ratio for pixels off the stripe (flat plaster, no wet darkening)."""
+    shot = small_shot(
+        surface={"texture": "flat", "resolution": 32},
+        trail={"wet_roughness": wet_roughness, "dry_roughness": dry_roughness, "wet_darkening": 0.0},
+    )
+    surface = build_surface(shot.surface)
+    wet = np.zeros((64, 64), np.float32)
+    wet[:, 16:48] = 1.0  # u in [0.25, 0.75]
+    wet_img = render_single(shot, surface, [], [], wetness=wet).mean(axis=-1)
+    dry_img = render_single(shot, surface, [], []).mean(axis=-1)
+    h, w = wet_img.shape
+    # The surface spans ~0.94 of the frame height, centred: columns of u in [0.3, 0.7] and off it.
+    half = 0.94 * h / 2
+    cols = (np.arange(w) + 0.5 - w / 2) / (2 * half) + 0.5
+    rows = slice(int(h / 2 - 0.8 * half), int(h / 2 + 0.8 * half))
+    on = (cols > 0.3) & (cols < 0.7)
+    off = ((cols > 0.06) & (cols < 0.2)) | ((cols > 0.8) & (cols < 0.94))
+    ratio = wet_img[rows] / np.maximum(dry_img[rows], 1e-6)
+    return float(ratio[:, on].mean() / ratio[:, off].mean())
+
+
+def test_the_trail_is_glossier(render_variant):
+    # Wet = smoother: the window's reflection concentrates in the stripe, brightening it.
+    assert gloss_ratio(0.05, 0.6) > 1.1
+    # Roughness swapped (the trail rougher than the dry wall): the check must fail.
+    assert gloss_ratio(0.6, 0.05) < 1.0
