@@ -270,9 +270,9 @@ def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path):
             launched = dr.kernel_history([dr.KernelType.JIT])
             assert launched, "no kernel ran"
             assert all(k["cache_hit"] for k in launched), f"frame {frame} compiled a new kernel"
-        # The detector works: baking a new constant (the water's eta) into the kernel recompiles.
-        renderer.updater.params["water.eta"] = 1.41
-        renderer.updater.params.update()
+        # The detector works: baking a new constant (the shadow rays' eta, a Python float the
+        # integrator writes into the kernel) recompiles, and the same check sees it.
+        renderer.scene.integrator().eta = 1.41
         renderer.render_frame(4)
         assert not all(k["cache_hit"] for k in dr.kernel_history([dr.KernelType.JIT]))
     finally:

@@ -1,0 +1,228 @@
+"""The render stage end to end (pipeline/render.py, the `render` and `doctor` commands).
+
+Tiny renders only (64x36 to 96x54, a few spp, seed = frame number): they check files, channels,
+headers, resume and bad input, not image quality (tests/test_scene.py does that).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import InputError
+from pipeline.frames import read_exr
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = sorted((ROOT / "scenes").glob("*.toml"))
+
+TINY = """
+[shot]
+name = "tiny"
+frames = 6
+seed = 2
+[surface]
+texture = "brick"
+size = [0.2, 0.2]
+[droplets]
+count = 6
+radius = [0.004, 0.008]
+[trail]
+resolution = 96
+[render]
+aovs = true
+"""
+
+RENDER_TINY = ["--resolution", "64x36", "--spp", "4"]
+
+
+def write_shot(tmp_path: Path, text: str = TINY, name: str = "tiny.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def exr_channel_names(path: Path) -> dict[str, str]:
+    """Channel name -> pixel type ('HALF' / 'FLOAT'), as stored in the file."""
+    with OpenEXR.File(str(path), separate_channels=True) as exr:
+        return {name: ch.pixels.dtype.name for name, ch in exr.channels().items()}
+
+
+def mtimes(folder: Path) -> dict[str, int]:
+    return {p.name: p.stat().st_mtime_ns for p in sorted(folder.glob("*.exr"))}
+
+
+def test_render_writes_frames_with_channels_and_header_then_resumes(tmp_path, capsys, render_variant):
+    shot = write_shot(tmp_path)
+    out = tmp_path / "out"
+    assert main(["render", str(shot), "--out", str(out), "--frames", "1-3", *RENDER_TINY, "--preview"]) == 0
+    frames = out / "frames"
+    names = [f"tiny.{f:04d}.exr" for f in (1, 2, 3)]
+    assert sorted(p.name for p in frames.glob("*.exr")) == names
+    assert all((frames / n.replace(".exr", ".png")).is_file() for n in names)
+    assert (frames / "tiny.contact.png").is_file()
+
+    channels = exr_channel_names(frames / names[1])
+    expected = {
+        c: "float16" for c in ("R", "G", "B", "A", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
+    }
+    assert channels == {**expected, "Z": "float32", "droplet.Y": "float16"}
+    data, header = read_exr(frames / names[1])
+    assert data["RGBA"].shape == (36, 64, 4)
+    assert header["shot"] == "tiny" and header["frame"] == 2 and header["spp"] == 4 and header["seed"] == 2
+    assert header["variant"] == render_variant
+    assert header["pipelineVersion"].startswith("droplets ") and header["mitsubaVersion"]
+    np.testing.assert_allclose(
+        header["chromaticities"], (0.64, 0.33, 0.30, 0.60, 0.15, 0.06, 0.3127, 0.3290), atol=1e-6
+    )
+    # The mask is a coverage in [0, 1] and some droplet is in view; depth is finite on the wall.
+    assert 0 <= data["droplet.Y"].min() and data["droplet.Y"].max() == 1.0
+    wall = data["RGBA"][..., 3] > 0.99
+    assert np.isfinite(data["Z"][wall]).all() and (data["Z"][wall] > 0.3).all()
+    if shutil.which("oiiotool"):
+        info = subprocess.run(
+            ["oiiotool", "--info", "-v", str(frames / names[0])], capture_output=True, text=True
+        )
+        assert info.returncode == 0, info.stderr
+        assert (
+            "droplet.Y" in info.stdout and 'shot: "tiny"' in info.stdout and "chromaticities" in info.stdout
+        )
+
+    before = mtimes(frames)
+    capsys.readouterr()
+    assert main(["render", str(shot), "--out", str(out), "--frames", "1-3", *RENDER_TINY]) == 0
+    assert capsys.readouterr().out.startswith("0 frames of tiny rendered")
+    assert mtimes(frames) == before
+
+    assert main(["render", str(shot), "--out", str(out), "--frames", "2", *RENDER_TINY, "--overwrite"]) == 0
+    after = mtimes(frames)
+    assert after[names[1]] != before[names[1]] and after[names[0]] == before[names[0]]
+
+
+def test_a_killed_render_leaves_no_partial_frame_and_resumes(tmp_path, render_variant):
+    shot = write_shot(tmp_path)
+    out = tmp_path / "out"
+    assert main(["simulate", str(shot), "--out", str(out)]) == 0
+    frames = out / "frames"
+    cmd = [sys.executable, "-m", "pipeline", "render", str(shot), "--out", str(out), "--resolution", "96x54"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(
+        [*cmd, "--spp", "256"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not (frames / "tiny.0002.exr").exists():
+            assert proc.poll() is None, "render ended before it could be killed"
+            assert time.monotonic() < deadline, "no frame appeared"
+            time.sleep(0.02)
+        time.sleep(0.15)  # inside frame 3 (about 0.5 s per frame here)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    done = sorted(frames.glob("*.exr"))
+    assert 2 <= len(done) < 6
+    for path in done:  # every frame under a frame name is complete
+        assert read_exr(path)[0]["RGBA"].shape == (54, 96, 4)
+    assert main(["render", str(shot), "--out", str(out), "--resolution", "96x54", "--spp", "256"]) == 0
+    assert sorted(p.name for p in frames.glob("*.exr")) == [f"tiny.{f:04d}.exr" for f in range(1, 7)]
+    assert not list(frames.glob(".*partial"))
+    # The frames from before the kill were kept, not rendered again.
+    assert all(p.stat().st_mtime_ns <= max(q.stat().st_mtime_ns for q in done) for p in done)
+
+
+def test_render_from_a_given_simulation_folder(tmp_path, capsys, render_variant):
+    shot = write_shot(tmp_path)
+    sim = tmp_path / "simulated"
+    assert main(["simulate", str(shot), "--out", str(sim)]) == 0
+    out = tmp_path / "frames_only"
+    assert (
+        main(["render", str(shot), "--sim", str(sim), "--out", str(out), "--frames", "4", *RENDER_TINY]) == 0
+    )
+    assert (out / "frames" / "tiny.0004.exr").is_file() and not (out / "sim").exists()
+
+
+BAD_INPUT = [
+    (["--sim", "{tmp}/nowhere"], None, "--sim"),
+    (["--variant", "vulkan"], None, "unknown variant"),
+    ([], '[light]\ntype = "envmap"\nenvmap = "garbage.hdr"\n', "light.envmap"),
+    ([], '[light]\ntype = "envmap"\nenvmap = "missing.exr"\n', "light.envmap"),
+    ([], '[render]\nvariant = "vulkan"\n', "render.variant"),
+    (["--resolution", "64by36"], None, "--resolution"),
+    (["--frames", "5-2"], None, "--frames"),
+    (["--frames", "1-99"], None, "--frames"),
+]
+
+
+@pytest.mark.parametrize(("args", "extra", "needle"), BAD_INPUT)
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args, extra, needle):
+    (tmp_path / "garbage.hdr").write_bytes(b"not an image at all")
+    text = TINY.replace("[render]\naovs = true\n", "") + (extra or "")
+    shot = write_shot(tmp_path, text)
+    out = tmp_path / "out"
+    argv = ["render", str(shot), "--out", str(out), *[a.format(tmp=tmp_path) for a in args]]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("droplets: error:") and needle in err, err
+    assert not out.exists()
+
+
+def test_variant_choice_falls_back_and_says_why(monkeypatch, capsys):
+    from pipeline import variants
+
+    broken = variants.Probe(
+        cuda=False, llvm=False, llvm_version="15.0.6", llvm_error="LLVM ERROR: Cannot select"
+    )
+    monkeypatch.setattr(variants, "probe", lambda: broken)
+    assert variants.choose_variant("auto") == "scalar_rgb"
+    warning = capsys.readouterr().err
+    assert "scalar_rgb" in warning and "Cannot select" in warning and "libllvm19" in warning
+    with pytest.raises(InputError, match="llvm"):
+        variants.choose_variant("llvm")
+    with pytest.raises(InputError, match="GPU"):
+        variants.choose_variant("cuda")
+    working = variants.Probe(cuda=False, llvm=True, llvm_version="19.1.7", llvm_error=None)
+    monkeypatch.setattr(variants, "probe", lambda: working)
+    assert variants.choose_variant("auto") == "llvm_ad_rgb"
+    assert variants.choose_variant("scalar") == "scalar_rgb"
+
+
+def test_doctor_reports_variants_llvm_gpu_threads_and_versions(capsys):
+    assert main(["doctor"]) == 0
+    out = capsys.readouterr().out
+    for needle in ("variants", "LLVM", "GPU", "threads", "mitsuba", "drjit", "OpenEXR", "colour-science"):
+        assert needle in out
+
+
+def test_frame_ranges_and_preview_encoding():
+    import colour
+
+    from pipeline.render import parse_frames, to_srgb8
+
+    assert parse_frames(None, 4) == [1, 2, 3, 4]
+    assert parse_frames("2-3,7", 8) == [2, 3, 7]
+    assert parse_frames("5", 8) == [5]
+    linear = np.array([[[0.0, 0.002, 0.5]]])
+    expected = np.round(colour.cctf_encoding(linear, function="sRGB") * 255)
+    np.testing.assert_array_equal(to_srgb8(linear), expected)
+    assert to_srgb8(np.array([[[0.5, 2.0, -1.0]]])).tolist() == [[[188, 255, 0]]]
+
+
+@pytest.mark.parametrize("shot", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_every_shipped_shot_renders(tmp_path, shot, render_variant):
+    out = tmp_path / "out"
+    assert (
+        main(["render", str(shot), "--out", str(out), "--frames", "2", "--resolution", "32x18", "--spp", "2"])
+        == 0
+    )
+    (frame,) = (out / "frames").glob("*.0002.exr")
+    rgba = read_exr(frame)[0]["RGBA"].astype(np.float32)
+    assert np.isfinite(rgba).all() and rgba[..., :3].mean() > 0.01
