@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -177,7 +178,11 @@ class ShotRenderer:
         first = self.frame_data(frames[0])
         self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
-        self._mask_rays = None
+        self._pending: tuple[int, Future] | None = None
+
+    def prefetch(self, frame: int, executor: Executor) -> None:
+        """Start reading `frame`'s simulation output on `executor`; `update(frame)` will use it."""
+        self._pending = (frame, executor.submit(self.frame_data, frame))
 
     def frame_data(self, frame: int):
         return self._frame_data(
@@ -188,7 +193,9 @@ class ShotRenderer:
         )
 
     def update(self, frame: int) -> None:
-        self.updater.update(self.frame_data(frame))
+        pending, self._pending = self._pending, None
+        data = pending[1].result() if pending is not None and pending[0] == frame else self.frame_data(frame)
+        self.updater.update(data)
 
     def render_frame(self, frame: int, spp: int | None = None, seed: int | None = None) -> np.ndarray:
         """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs])."""
@@ -213,9 +220,10 @@ def render_shot(
     preview: bool = False,
     progress: Callable[[int, int], None] | None = None,
     sim: ShotPaths | None = None,
+    renderer: ShotRenderer | None = None,
 ) -> RenderResult:
     """Render `frames` of a simulated shot (simulation in `sim`, default `paths`) into
-    paths.frames; returns what was done."""
+    paths.frames; returns what was done. `renderer`: an already built scene to reuse (bench)."""
     result = RenderResult(variant=variant)
     todo = [f for f in frames if overwrite or not paths.frame(shot.shot.name, f).exists()]
     result.skipped = [f for f in frames if f not in todo]
@@ -223,24 +231,43 @@ def render_shot(
     if progress is not None:
         progress(0, len(todo))
     if todo:
-        renderer = ShotRenderer(shot, sim if sim is not None else paths, todo, variant)
+        if renderer is None:
+            renderer = ShotRenderer(shot, sim if sim is not None else paths, todo, variant)
         spp = shot.render.spp
-        for done, frame in enumerate(todo, start=1):
-            start = time.perf_counter()
-            image = renderer.render_frame(frame, spp=spp, seed=frame)
-            mask = renderer.droplet_mask() if shot.render.aovs else None
-            out = paths.frame(shot.shot.name, frame)
-            write_exr(out, exr_channels(image, mask), frame_attributes(shot, frame, spp, frame, variant))
-            if preview:
-                write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(image[..., :3]))
-            result.rendered.append(frame)
-            result.seconds.append(time.perf_counter() - start)
+        # Reading frame f + 1 and writing frame f - 1 run on a worker thread while frame f
+        # renders (drjit releases the GIL while its kernels run), hiding the file I/O.
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-io") as io:
+            writing: Future | None = None
+            for done, frame in enumerate(todo, start=1):
+                start = time.perf_counter()
+                image = renderer.render_frame(frame, spp=spp, seed=frame)
+                mask = renderer.droplet_mask() if shot.render.aovs else None
+                if done < len(todo):
+                    renderer.prefetch(todo[done], io)
+                if writing is not None:
+                    writing.result()  # one frame in flight at most; raises what the write raised
+                writing = io.submit(_write_frame, shot, paths, frame, image, mask, spp, variant, preview)
+                result.rendered.append(frame)
+                result.seconds.append(time.perf_counter() - start)
+                if progress is not None and done < len(todo):
+                    progress(done, len(todo))
+            if writing is not None:
+                writing.result()
             if progress is not None:
-                progress(done, len(todo))
+                progress(len(todo), len(todo))
     if preview:
         result.previews = _previews_for(shot, paths, frames)
         result.contact_sheet = contact_sheet(result.previews, paths.frames / f"{shot.shot.name}.contact.png")
     return result
+
+
+def _write_frame(
+    shot: Shot, paths: ShotPaths, frame: int, image: np.ndarray, mask, spp: int, variant: str, preview: bool
+) -> None:
+    out = paths.frame(shot.shot.name, frame)
+    write_exr(out, exr_channels(image, mask), frame_attributes(shot, frame, spp, frame, variant))
+    if preview:
+        write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(image[..., :3]))
 
 
 def _previews_for(shot: Shot, paths: ShotPaths, frames: Sequence[int]) -> list[Path]:

@@ -77,6 +77,14 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     if wetness.shape == shape:
         return wetness
     rows, cols = shape
+    fy, fx = wetness.shape[0] / rows, wetness.shape[1] / cols
+    if fy == fx and fy.is_integer():  # the usual case (1024 -> 512): a block mean, 10x faster
+        k = int(fy)
+        total = np.zeros(shape, np.float32)
+        for dy in range(k):
+            for dx in range(k):
+                total += wetness[dy::k, dx::k]
+        return total / (k * k)
     fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)
     fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)
     r0 = fy.astype(np.int64)

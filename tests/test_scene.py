@@ -236,6 +236,12 @@ def write_sim(tmp: Path, shot: Shot, frames: list[dict], wetness: np.ndarray) ->
     return paths
 
 
+def in_memory_hit(kernel: dict) -> bool:
+    """A kernel reused from this process's cache: drjit reports disk-cache loads as cache_hit
+    too (with cache_disk), and those were generated anew, so they count as compilations."""
+    return bool(kernel["cache_hit"]) and not kernel["cache_disk"]
+
+
 def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path):
     import drjit as dr
 
@@ -269,12 +275,12 @@ def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path):
             renderer.render_frame(frame)
             launched = dr.kernel_history([dr.KernelType.JIT])
             assert launched, "no kernel ran"
-            assert all(k["cache_hit"] for k in launched), f"frame {frame} compiled a new kernel"
+            assert all(in_memory_hit(k) for k in launched), f"frame {frame} compiled or loaded a new kernel"
         # The detector works: baking a new constant (the shadow rays' eta, a Python float the
         # integrator writes into the kernel) recompiles, and the same check sees it.
         renderer.scene.integrator().eta = 1.41
         renderer.render_frame(4)
-        assert not all(k["cache_hit"] for k in dr.kernel_history([dr.KernelType.JIT]))
+        assert not all(in_memory_hit(k) for k in dr.kernel_history([dr.KernelType.JIT]))
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
 

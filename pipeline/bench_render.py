@@ -1,0 +1,194 @@
+"""`droplets bench render`: what the render stage costs, measured in one run on one scene (issue 3).
+
+1. Seconds per frame of the pipeline (read the simulation frame, update the scene in place,
+   render, write the EXR) against a bare loop of `mi.render` on the already-built scene: the
+   pipeline's overhead (target <= 1.05).
+2. The same frames with the scene rebuilt by `mi.load_dict` every frame (target: the pipeline at
+   least 2x faster).
+3. Seconds per frame for 10 .. 10000 droplets at a fixed spp, as pool spheres (what the pipeline
+   uses) and as one merged triangle mesh of low-poly spheres (its BVH is rebuilt every frame).
+All figures are ratios of times measured here, in this process, on the same machine.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import load_shot, surface_frame
+from .frames import ShotPaths
+
+DEFAULT_SHOT = Path(__file__).resolve().parents[1] / "scenes" / "default.toml"
+RESOLUTION = (320, 180)
+SPP = 16
+SPP_LEVELS = (4, 64)  # a preview and the shots' production sample count
+FRAMES = 6
+DROPLET_COUNTS = tuple(
+    int(c) for c in __import__("os").environ.get("BENCH_COUNTS", "10,100,1000,10000").split(",")
+)
+# Low-poly sphere of the merged-mesh alternative: rings x segments quads.
+MESH_RINGS, MESH_SEGMENTS = 6, 12
+
+
+def _timed(fn, repeats: int) -> float:
+    """Mean seconds of fn() over `repeats` calls, after one warm-up call (compiles, caches)."""
+    fn()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
+
+
+def _uv_sphere(rings: int, segments: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit sphere vertices (V, 3) and triangles (F, 3)."""
+    theta = np.linspace(0, np.pi, rings + 1)
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    verts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
+    faces = []
+    for r in range(rings):
+        for s in range(segments):
+            a, b = r * segments + s, r * segments + (s + 1) % segments
+            c, d = a + segments, b + segments
+            faces += [(a, c, b), (b, c, d)]
+    return verts, np.array(faces, dtype=np.uint32)
+
+
+def _random_droplets(shot, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Sphere centres and radii of `count` droplets spread over the surface (shot's size range)."""
+    from .droplet import centre_depth, sphere_radius
+
+    x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
+    w, h = shot.surface.size
+    a = rng.uniform(*shot.droplets.radius, count)
+    uv = rng.uniform(0.05, 0.95, (count, 2))
+    pos = ((uv[:, 0] - 0.5) * w)[:, None] * x_axis + ((uv[:, 1] - 0.5) * h)[:, None] * v_axis
+    theta = shot.droplets.contact_angle
+    return pos - centre_depth(a, theta)[:, None] * normal, sphere_radius(a, theta)
+
+
+def _scaling(shot, surface, count: int, geometry: str, spp: int) -> tuple[float, float]:
+    """(seconds per frame: update + render, seconds to build the scene) for `count` droplets."""
+    import mitsuba as mi
+
+    from .scene import FrameData, FrameUpdater, scene_dict
+
+    rng = np.random.default_rng(1)
+    wet = np.zeros((64, 64), np.float32)
+    frames = []
+    for _ in range(3):
+        centres, radii = _random_droplets(shot, count, rng)
+        frames.append(FrameData(centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo))
+    start = time.perf_counter()
+    if geometry == "spheres":
+        scene = mi.load_dict(scene_dict(shot, surface, frames[0], count))
+        updater = FrameUpdater(shot, scene, count)
+
+        def update(i: int) -> None:
+            updater.update(frames[i % 3])
+    else:
+        unit, tris = _uv_sphere(MESH_RINGS, MESH_SEGMENTS)
+        d = scene_dict(shot, surface, FrameData(np.zeros((0, 3)), np.zeros(0), wet, surface.albedo), 0)
+        mesh = mi.Mesh("drops", len(unit) * count, len(tris) * count)
+        mp = mi.traverse(mesh)
+        offsets = (np.arange(count, dtype=np.uint32) * len(unit))[:, None, None]
+        mp["faces"] = mi.UInt32((tris[None] + offsets).ravel())
+        mp["vertex_positions"] = mi.Float(np.zeros(len(unit) * count * 3, np.float32))
+        mp.update()
+        d["drops"] = mesh
+        mesh.set_bsdf(mi.load_dict(d["water"]))
+        scene = mi.load_dict(d)
+        params = mi.traverse(scene)
+
+        def update(i: int) -> None:
+            f = frames[i % 3]
+            verts = f.centres[:, None, :] + f.radii[:, None, None] * unit[None]
+            params["drops.vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())
+            params.update()
+
+    build = time.perf_counter() - start
+    counter = iter(range(10**9))
+
+    def frame() -> None:
+        update(next(counter))
+        np.array(mi.render(scene, spp=spp, seed=1))
+
+    return _timed(frame, 2), build
+
+
+def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, float, int]:
+    """Seconds per frame of (pipeline, bare mi.render, rebuild every frame) and the pool size."""
+    import mitsuba as mi
+
+    from .render import ShotRenderer, render_shot
+    from .scene import scene_dict
+    from .stages import ensure_simulation
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = ShotPaths(Path(tmp))
+        ensure_simulation(shot, paths, frames + 1)
+        frame_list = list(range(2, frames + 2))
+        renderer = ShotRenderer(shot, paths, frame_list, variant)
+        it = iter(frame_list * 10)
+
+        def pipeline_batch() -> None:
+            # render_shot's own loop (read ahead, update, render, write behind) over the frames.
+            render_shot(shot, paths, frame_list, variant, overwrite=True, renderer=renderer)
+
+        def bare_frame() -> None:
+            np.array(mi.render(renderer.scene, spp=spp, seed=1))
+
+        def reload_frame() -> None:
+            f = next(it)
+            scene = mi.load_dict(
+                scene_dict(shot, renderer.surface, renderer.frame_data(f), renderer.pool_size)
+            )
+            np.array(mi.render(scene, spp=spp, seed=f))
+
+        # Interleaved, twice, so drift in the machine's load affects all three alike.
+        t_pipe = t_bare = t_reload = 0.0
+        for _ in range(2):
+            t_pipe += _timed(pipeline_batch, 1) / frames / 2
+            t_bare += _timed(bare_frame, frames) / 2
+            t_reload += _timed(reload_frame, frames) / 2
+        return t_pipe, t_bare, t_reload, renderer.pool_size
+
+
+def bench_render(shot_path: Path = DEFAULT_SHOT, resolution=RESOLUTION, frames: int = FRAMES) -> None:
+    from .variants import choose_variant
+
+    variant = choose_variant("auto")
+    base_shot = load_shot(shot_path).with_overrides("render", resolution=tuple(resolution))
+    print(
+        f"bench render: {base_shot.shot.name}, {resolution[0]}x{resolution[1]}, {variant}, "
+        f"{frames} frames per loop"
+    )
+    print("  spp   pipeline  bare render  rebuild/frame   pipeline/bare (<= 1.05)   rebuild/pipeline (>= 2)")
+    for spp in SPP_LEVELS:
+        shot = base_shot.with_overrides("render", spp=spp)
+        t_pipe, t_bare, t_reload, pool = _loops(shot, variant, spp, frames)
+        print(
+            f"  {spp:3d}   {t_pipe:7.3f} s  {t_bare:8.3f} s  {t_reload:10.3f} s   "
+            f"{t_pipe / t_bare:14.3f}           {t_reload / t_pipe:12.2f}x"
+        )
+    print(
+        f"  (pipeline = read sim frame + update {pool} pool spheres and the trail maps + render + write EXR)"
+    )
+
+    from .surface import build_surface
+
+    surface = build_surface(base_shot.surface)
+    print(f"  droplet scaling at {SPP} spp (update + render per frame), spheres vs one merged mesh:")
+    base: dict[str, float] = {}
+    for geometry in ("spheres", "mesh"):
+        for count in DROPLET_COUNTS:
+            per_frame, build = _scaling(base_shot, surface, count, geometry, SPP)
+            base.setdefault(geometry, per_frame)
+            print(
+                f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame "
+                f"({per_frame / base[geometry]:.2f}x of {DROPLET_COUNTS[0]}; scene build {build:.2f} s)"
+            )
+    print("  target: 10000 droplets no more than 2x the time of 10")
