@@ -15,3 +15,29 @@ def render_variant() -> str:
     variant = choose_variant("auto")
     mi.set_variant(variant)
     return variant
+
+
+# --- image-comparison suite (tests/test_images.py) -------------------------------------------
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--update-refs",
+        action="store_true",
+        help="re-render the image-comparison references (tests/references) before comparing",
+    )
+
+
+@pytest.fixture(scope="session")
+def references(request) -> None:
+    """Image tests need llvm_ad_rgb (their references were made with it); with --update-refs
+    every reference is rendered anew first, on purpose only."""
+    from pipeline.variants import probe
+
+    if not probe().llvm:
+        pytest.skip("llvm_ad_rgb is not usable here (droplets doctor says why); image tests need it")
+    if request.config.getoption("--update-refs"):
+        from pipeline.refcases import CASES, write_reference
+
+        for case in CASES.values():
+            write_reference(case)
