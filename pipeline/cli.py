@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 from . import __version__
@@ -78,6 +79,35 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench_render import bench_render
 
         bench_render()
+    if args.what == "tests":
+        from .refcases import bench_image_suite
+
+        return bench_image_suite()
+    return 0
+
+
+# --- image-comparison references (issue 4) --------------------------------------------------
+
+
+def cmd_refs(args: argparse.Namespace) -> int:
+    from .refcases import CASES, REFERENCE_DIR, REFERENCE_SPP, reference_paths, write_reference
+
+    folder = args.dir or REFERENCE_DIR
+    spp = args.spp or REFERENCE_SPP
+    unknown = [name for name in args.cases if name not in CASES]
+    if unknown:
+        raise InputError(f"refs: unknown case {unknown[0]!r} (cases: {', '.join(CASES)})")
+    names = args.cases or list(CASES)
+    if not args.update:
+        for name in names:
+            ref, var = reference_paths(name, folder)
+            state = "ok" if ref.is_file() and var.is_file() else "MISSING"
+            print(f"{name:16} {state:8} {CASES[name].what}")
+        return 0
+    for name in names:
+        started = time.perf_counter()
+        ref, var = write_reference(CASES[name], folder, spp)
+        print(f"{name}: {ref.name}, {var.name} ({spp} spp, {time.perf_counter() - started:.1f} s)")
     return 0
 
 
@@ -154,10 +184,18 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("doctor", help="print the variants, LLVM, GPU, threads and versions found")
     p.set_defaults(func=cmd_doctor)
 
+    p = sub.add_parser("refs", help="list the image-test references, or render them anew (--update)")
+    p.add_argument("cases", nargs="*", metavar="CASE", help="cases (default: all)")
+    p.add_argument("--update", action="store_true", help="render the references at high spp and store them")
+    p.add_argument("--spp", type=_positive_int, help="reference samples per pixel (default 16384)")
+    p.add_argument("--dir", type=Path, help="reference folder (default: tests/references)")
+    p.set_defaults(func=cmd_refs)
+
     p = sub.add_parser("bench", help="print performance figures")
     p.add_argument(
-        "what", choices=["sim", "render"],
-        help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling",
+        "what", choices=["sim", "render", "tests"],
+        help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
+        "tests: wall time of the image-comparison suite",
     )
     p.set_defaults(func=cmd_bench)
     return parser
