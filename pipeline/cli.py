@@ -44,6 +44,13 @@ def cmd_check(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_keys(args: argparse.Namespace) -> int:
+    from .config import key_reference
+
+    print(key_reference(), end="")
+    return 0
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from .stages import shot_paths, simulate_shot
 
@@ -157,6 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check", help="validate a shot file and print it resolved")
     p.add_argument("shot", type=Path, metavar="SHOT")
     p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("keys", help="print every shot-file key with its default and meaning (Markdown)")
+    p.set_defaults(func=cmd_keys)
 
     p = sub.add_parser("simulate", help="run the simulation stage: droplet states and trail maps")
     p.add_argument("shot", type=Path, metavar="SHOT")

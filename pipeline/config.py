@@ -375,3 +375,19 @@ def surface_frame(tilt_degrees: float) -> tuple[Vec3, Vec3, Vec3]:
     v_axis = (0.0, math.cos(t), math.sin(t))
     normal = (0.0, -math.sin(t), math.cos(t))
     return x_axis, v_axis, normal
+
+
+def key_reference() -> str:
+    """Markdown tables of every shot key with its default and meaning (`droplets keys`, README)."""
+    lines: list[str] = []
+    for section, field in Shot.model_fields.items():
+        lines += ["", f"**[{section}]**", "", "| key | default | meaning |", "|---|---|---|"]
+        for key, info in field.annotation.model_fields.items():
+            default = info.default
+            if default is None:
+                shown = "(none)"
+            else:
+                shown = json.dumps(default)  # numbers, strings, booleans, arrays: as TOML writes them
+            meaning = " ".join((info.description or "").split()).replace("|", "\\|")
+            lines.append(f"| `{key}` | `{shown}` | {meaning} |")
+    return "\n".join(lines[1:]) + "\n"

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import hashlib
-import re
 from pathlib import Path
 
 import numpy as np
@@ -46,11 +45,15 @@ def test_shipped_shots_are_valid_and_include_default_gravel_and_an_inclined_sine
     assert shots["sine"].surface.texture == "sine" and shots["sine"].surface.tilt < 90
 
 
-def test_readme_documents_every_shot_key():
+def test_readme_documents_every_shot_key_as_droplets_keys_prints_it():
+    from pipeline.config import key_reference
+
     readme = (ROOT / "README.md").read_text()
+    documented = readme.split("<!-- keys:start -->\n")[1].split("<!-- keys:end -->")[0]
+    assert documented == key_reference(), "README key tables are stale: paste `droplets keys` between the markers"
     for section, model in Shot.model_fields.items():
         for key in model.annotation.model_fields:
-            assert re.search(rf"`{key}`", readme), f"README does not document [{section}] {key}"
+            assert f"| `{key}` |" in documented, f"[{section}] {key} undocumented"
 
 
 BAD_SHOTS = [
