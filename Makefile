@@ -32,9 +32,11 @@ $(VENV)/.installed: pyproject.toml | $(BIN)/python
 
 setup: system $(VENV)/.installed
 
+# The main job: the default shot rendered at a preview preset (about a minute on 2 cores);
+# frames, PNG previews and a contact sheet land in outputs/default/frames/.
+DEMO_RENDER ?= --resolution 640x360 --spp 32 --preview
 demo: setup
-	$(BIN)/droplets simulate $(SHOT)
-	$(BIN)/droplets preview $(SHOT)
+	$(BIN)/droplets render $(SHOT) $(DEMO_RENDER)
 
 test: setup
 	$(BIN)/python -m pytest -q
