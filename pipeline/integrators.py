@@ -5,10 +5,11 @@ Russian roulette) with one change, the "transparent shadows" of production rende
 ray that meets a droplet (a shape whose BSDF is delta-transmissive) passes on, weighted by the
 water's Fresnel transmittance 1 - F at each interface, instead of being blocked. Under a sun,
 whose 0.5 degree disc BSDF sampling almost never finds through the glass, this is what keeps the
-surface under a droplet lit (platform.md, lighting). To keep energy counted once, light that a
-BSDF-sampled path reaches *through* a droplet after a non-delta vertex is left to that vertex's
-shadow ray, which then takes the full (not the MIS) weight; light seen through droplets from the
-camera or via droplet reflections stays.
+surface under a droplet lit (platform.md, lighting). Light a BSDF-sampled path reaches by
+refracting through a droplet after a non-delta vertex was also brought by that vertex's shadow
+ray (straight through); the two are weighted by the MIS power heuristic from that vertex, so a
+sharp glossy lobe keeps its correctly refracted window highlight, and small lights (the sun)
+come through the shadow ray. Light seen through droplets from the camera stays as in `path`.
 """
 
 from __future__ import annotations
@@ -80,6 +81,8 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         prev_bsdf_delta = mi.Bool(True)
         seen_smooth = mi.Bool(False)  # a non-delta vertex has occurred on this path
         through_drop = mi.Bool(False)  # the delta chain since the last such vertex refracted through water
+        smooth_p = mi.Point3f(0.0)  # that vertex's position and the pdf of its BSDF sample
+        smooth_pdf = mi.Float(0.0)
 
         while active:
             si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0))
@@ -88,8 +91,17 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
             em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
             mis_bsdf = dr.select(prev_bsdf_delta, 1.0, _mis_weight(prev_bsdf_pdf, em_pdf))
-            counted = ~(seen_smooth & through_drop)  # else the shadow ray already brought it
-            L = dr.select(counted, dr.fma(beta, ds.emitter.eval(si, prev_bsdf_pdf > 0) * mis_bsdf, L), L)
+            # Refracted through water from a smooth vertex: that vertex's shadow ray also brought
+            # this light (straight through). Weight the two like MIS from that vertex, so sharp
+            # glossy lobes keep their correctly refracted highlight and small lights (the sun)
+            # come through the shadow ray.
+            refracted_light = seen_smooth & through_drop
+            ref = dr.zeros(mi.Interaction3f)
+            ref.p = smooth_p
+            ds_smooth = mi.DirectionSample3f(scene, si=si, ref=ref)
+            em_pdf_smooth = scene.pdf_emitter_direction(ref, ds_smooth, refracted_light)
+            mis_bsdf = dr.select(refracted_light, _mis_weight(smooth_pdf, em_pdf_smooth), mis_bsdf)
+            L = dr.fma(beta, ds.emitter.eval(si, prev_bsdf_pdf > 0) * mis_bsdf, L)
 
             active_next = ((depth + 1) < self.max_depth) & si.is_valid()
             bsdf = si.bsdf(ray)
@@ -98,12 +110,10 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
             ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
             active_em &= ds.pdf != 0.0
-            transmittance, crossed = self.shadow_transmittance(scene, si, ds, active_em)
+            transmittance, _ = self.shadow_transmittance(scene, si, ds, active_em)
             wo = si.to_local(ds.d)
             bsdf_value, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
-            # Light through a droplet is this shadow ray's alone (BSDF samples that refract
-            # through water to an emitter are not counted below), so it takes the full weight.
-            mis_em = dr.select(ds.delta | crossed, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
+            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
             L = dr.select(active_em, dr.fma(beta, bsdf_value * em_weight * mis_em * transmittance, L), L)
 
             # BSDF sampling.
@@ -114,7 +124,10 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             delta = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.Delta)
             refracted = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.DeltaTransmission)
             through_drop = dr.select(delta, through_drop | refracted, False)
-            seen_smooth |= active_next & ~delta
+            smooth = active_next & ~delta
+            seen_smooth |= smooth
+            smooth_p = dr.select(smooth, si.p, smooth_p)
+            smooth_pdf = dr.select(smooth, bsdf_sample.pdf, smooth_pdf)
 
             beta *= bsdf_weight
             eta *= bsdf_sample.eta

@@ -37,6 +37,8 @@ SURFACE_ID = "surface"
 # opaque surface hides them from the camera and they are too small to shadow anything.
 PARK_RADIUS = 1e-5
 PARK_DEPTH = 0.01
+# The default window keeps at least this distance (metres) from what the camera looks at.
+WINDOW_MIN_DISTANCE = 1.0
 # Default-camera margin around the surface, as a fraction of its size.
 FRAME_MARGIN = 1.06
 
@@ -188,7 +190,12 @@ def window_centre(shot: Shot, camera: CameraPlacement) -> np.ndarray:
     side = np.cross(view, camera.up)
     side /= np.linalg.norm(side)
     up = np.cross(side, view)
-    return camera.origin + distance * (-0.15 * side + 0.25 * up - 0.3 * view)
+    point = camera.origin + distance * (-0.15 * side + 0.25 * up - 0.3 * view)
+    # A close-up camera must not pull the window onto the wall (it would flood the frame):
+    # keep it at least WINDOW_MIN_DISTANCE from the target, in the same direction.
+    offset = point - camera.target
+    reach = np.linalg.norm(offset)
+    return camera.target + offset / reach * max(reach, WINDOW_MIN_DISTANCE)
 
 
 # --- the scene dictionary -----------------------------------------------------------------------
