@@ -191,6 +191,9 @@ class LightSection(_Section):
     """sunsky: local time in hours."""
     turbidity: float = Field(3.0, ge=1, le=10)
     """sunsky: atmospheric turbidity."""
+    facing: float = Field(180.0, ge=0, lt=360)
+    """sunsky with time and place: compass direction in degrees (0 north, 90 east) the surface's
+    outward normal faces; 180 = south, sunlit around midday in the northern hemisphere."""
     sun_scale: float = Field(1.0, ge=0)
     """sunsky: scale of the sun relative to the sky (0 = sky only)."""
     fill: float = Field(0.0, ge=0)

@@ -265,6 +265,20 @@ SUNSKY_EXPOSURE = 2.0
 ENVMAP_Y_UP_TO_Z_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
 
 
+def _sky_rotation(facing_deg: float, tilt_deg: float) -> np.ndarray:
+    """Rotation about world z taking the sky's compass to ours, so the surface faces `facing`.
+
+    Measured on Mitsuba 3.9's sunsky: the noon sun lies along its local +x (south) and the
+    afternoon sun along +y (west). Compass azimuth A (0 north, 90 east) is then the local
+    horizontal direction (-cos A, -sin A); the surface's outward normal points along world -y.
+    """
+    a = math.radians(facing_deg)
+    local = math.atan2(-math.sin(a), -math.cos(a))
+    phi = -math.pi / 2 - local
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+
+
 def _lights(shot: Shot) -> dict[str, Any]:
     light = shot.light
     out: dict[str, Any] = {}
@@ -295,6 +309,7 @@ def _lights(shot: Shot) -> dict[str, Any]:
         else:
             year, month, day = light.date
             minutes = (light.hour % 1.0) * 60
+            sky["to_world"] = _matrix(_sky_rotation(light.facing, shot.surface.tilt))
             sky.update(
                 latitude=light.latitude,
                 longitude=light.longitude,

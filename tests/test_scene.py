@@ -163,6 +163,11 @@ def test_lights_from_the_shot(render_variant, light, expect):
     d = scene_dict(shot, surface, first_frame(shot, surface, [], []), 0)
     found = {k: d[k]["type"] for k in ("window", "sky") if k in d}
     assert found == expect
+    if light["type"] == "sunsky" and "sun_direction" not in light:
+        # Time and place: the sky is turned so the noon sun (Mitsuba's local +x) lights a
+        # south-facing wall, i.e. comes from world -y, in front of the surface.
+        noon = transform_point(d["sky"]["to_world"], [1.0, 0.0, 0.0])
+        np.testing.assert_allclose(noon, [0.0, -1.0, 0.0], atol=1e-9)
     if "window" in expect:
         assert d["window"]["emitter"]["type"] == "area"
     # The droplet-aware integrator by default (black droplets under a sun otherwise), `path` on request.
