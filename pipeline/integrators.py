@@ -181,7 +181,9 @@ def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
                     0.0, 0.5, mi.Point2f((x + 0.5) / width, (y + 0.5) / height), mi.Point2f(0.5)
                 )
                 si = scene.ray_intersect(ray)
-                mask[y, x] = float(bool(_is_droplet(si, ray)))
+                # Scalar: a miss has no BSDF at all (dereferencing it crashes), so test first.
+                if si.is_valid():
+                    mask[y, x] = float(mi.has_flag(si.bsdf(ray).flags(), mi.BSDFFlags.DeltaTransmission))
         return mask
     idx = dr.arange(mi.UInt32, width * height * n * n)
     sub = idx % (n * n)

@@ -335,7 +335,9 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     """`path` (or the droplet-aware `droplet_path` under a sun) with the shot's depth; wrapped in
     `aov` for depth, shading normal and albedo when aovs are asked for."""
     kind = "path"
-    if shot.render.transparent_shadows:
+    # A Python integrator in a scalar variant runs Python per sample (hours per frame): the scalar
+    # fallback keeps Mitsuba's own `path` and so the black-shadow limitation under a sun.
+    if shot.render.transparent_shadows and not mi.variant().startswith("scalar"):
         from .integrators import register
 
         kind = register()

@@ -226,3 +226,32 @@ def test_every_shipped_shot_renders(tmp_path, shot, render_variant):
     (frame,) = (out / "frames").glob("*.0002.exr")
     rgba = read_exr(frame)[0]["RGBA"].astype(np.float32)
     assert np.isfinite(rgba).all() and rgba[..., :3].mean() > 0.01
+
+
+def test_scalar_variant_renders_with_aovs(tmp_path, render_variant):
+    import mitsuba as mi
+
+    shot = write_shot(tmp_path, TINY.replace("frames = 6", "frames = 2"))
+    out = tmp_path / "out"
+    try:
+        assert (
+            main(
+                [
+                    "render",
+                    str(shot),
+                    "--out",
+                    str(out),
+                    "--variant",
+                    "scalar",
+                    "--resolution",
+                    "32x18",
+                    "--spp",
+                    "2",
+                ]
+            )
+            == 0
+        )
+    finally:
+        mi.set_variant(render_variant)  # the other tests share this process's variant
+    data, header = read_exr(out / "frames" / "tiny.0002.exr")
+    assert header["variant"] == "scalar_rgb" and "droplet.Y" in data and data["RGBA"].shape == (18, 32, 4)
