@@ -6,7 +6,8 @@
 2. The same frames with the scene rebuilt by `mi.load_dict` every frame (target: the pipeline at
    least 2x faster).
 3. Seconds per frame for 10 .. 10000 droplets at a fixed spp, as pool spheres (what the pipeline
-   uses) and as one merged triangle mesh of low-poly spheres (its BVH is rebuilt every frame).
+   uses up to scene.MESH_ABOVE droplets) and as one merged triangle mesh of low-poly spheres
+   (used above that; its BVH is rebuilt every frame).
 All figures are ratios of times measured here, in this process, on the same machine.
 """
 
@@ -29,8 +30,6 @@ FRAMES = 6
 DROPLET_COUNTS = tuple(
     int(c) for c in __import__("os").environ.get("BENCH_COUNTS", "10,100,1000,10000").split(",")
 )
-# Low-poly sphere of the merged-mesh alternative: rings x segments quads.
-MESH_RINGS, MESH_SEGMENTS = 6, 12
 
 
 def _timed(fn, repeats: int) -> float:
@@ -40,21 +39,6 @@ def _timed(fn, repeats: int) -> float:
     for _ in range(repeats):
         fn()
     return (time.perf_counter() - start) / repeats
-
-
-def _uv_sphere(rings: int, segments: int) -> tuple[np.ndarray, np.ndarray]:
-    """Unit sphere vertices (V, 3) and triangles (F, 3)."""
-    theta = np.linspace(0, np.pi, rings + 1)
-    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
-    t, p = np.meshgrid(theta, phi, indexing="ij")
-    verts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
-    faces = []
-    for r in range(rings):
-        for s in range(segments):
-            a, b = r * segments + s, r * segments + (s + 1) % segments
-            c, d = a + segments, b + segments
-            faces += [(a, c, b), (b, c, d)]
-    return verts, np.array(faces, dtype=np.uint32)
 
 
 def _random_droplets(shot, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
@@ -77,37 +61,17 @@ def _scaling(shot, surface, count: int, geometry: str, spp: int) -> tuple[float,
     from .scene import FrameData, FrameUpdater, scene_dict
 
     rng = np.random.default_rng(1)
-    wet = np.zeros((64, 64), np.float32)
     frames = []
     for _ in range(3):
         centres, radii = _random_droplets(shot, count, rng)
         frames.append(FrameData(centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo))
     start = time.perf_counter()
-    if geometry == "spheres":
-        scene = mi.load_dict(scene_dict(shot, surface, frames[0], count))
-        updater = FrameUpdater(shot, scene, count)
+    shot = shot.with_overrides("render", droplet_geometry=geometry)
+    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count))
+    updater = FrameUpdater(shot, scene, count)
 
-        def update(i: int) -> None:
-            updater.update(frames[i % 3])
-    else:
-        unit, tris = _uv_sphere(MESH_RINGS, MESH_SEGMENTS)
-        d = scene_dict(shot, surface, FrameData(np.zeros((0, 3)), np.zeros(0), wet, surface.albedo), 0)
-        mesh = mi.Mesh("drops", len(unit) * count, len(tris) * count)
-        mp = mi.traverse(mesh)
-        offsets = (np.arange(count, dtype=np.uint32) * len(unit))[:, None, None]
-        mp["faces"] = mi.UInt32((tris[None] + offsets).ravel())
-        mp["vertex_positions"] = mi.Float(np.zeros(len(unit) * count * 3, np.float32))
-        mp.update()
-        d["drops"] = mesh
-        mesh.set_bsdf(mi.load_dict(d["water"]))
-        scene = mi.load_dict(d)
-        params = mi.traverse(scene)
-
-        def update(i: int) -> None:
-            f = frames[i % 3]
-            verts = f.centres[:, None, :] + f.radii[:, None, None] * unit[None]
-            params["drops.vertex_positions"] = mi.Float(verts.astype(np.float32).ravel())
-            params.update()
+    def update(i: int) -> None:
+        updater.update(frames[i % 3])
 
     build = time.perf_counter() - start
     counter = iter(range(10**9))

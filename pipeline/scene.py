@@ -353,8 +353,9 @@ AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
 def scene_dict(
     shot: Shot, surface: Surface, first: FrameData, pool_size: int, aovs: bool | None = None
 ) -> dict:
-    """The whole scene for `mi.load_dict`, with `pool_size` droplet spheres (the first frame's
-    droplets placed, the rest parked). Needs a Mitsuba variant set (transforms, tensors)."""
+    """The whole scene for `mi.load_dict`, with a pool of `pool_size` droplets (spheres or one
+    merged mesh, `droplet_geometry`): the first frame's droplets placed, the rest parked.
+    Needs a Mitsuba variant set (transforms, tensors, the mesh)."""
     if pool_size < len(first.radii):
         raise ValueError(
             f"pool of {pool_size} spheres is smaller than the frame's {len(first.radii)} droplets"
@@ -380,6 +381,16 @@ def scene_dict(
         "water": {"type": "dielectric", "int_ior": shot.droplets.ior, "ext_ior": AIR_IOR},
     }
     scene.update(_lights(shot))
+    if droplet_geometry(shot, pool_size) == "mesh":
+        if pool_size == 0:  # an empty mesh cannot be traced
+            return scene
+        mesh = droplet_mesh(pool_size)
+        mesh.set_bsdf(mi.load_dict(scene["water"]))
+        mi_params = mi.traverse(mesh)
+        mi_params["vertex_positions"] = mi.Float(mesh_positions(first, pool_size, park_centre(shot)))
+        mi_params.update()
+        scene[DROPS_MESH_ID] = mesh
+        return scene
     parked = park_centre(shot)
     for i in range(pool_size):
         placed = i < len(first.radii)
@@ -390,6 +401,64 @@ def scene_dict(
             "bsdf": {"type": "ref", "id": "water"},
         }
     return scene
+
+
+# --- the merged-mesh droplet pool (many droplets) ---------------------------------------------
+
+DROPS_MESH_ID = "drops"
+# Above this many droplets in the pool one merged mesh renders faster than analytic spheres
+# (`droplets bench render` here: equal at 10, mesh 1.35x faster at 100, 3x at 1000).
+MESH_ABOVE = 64
+# Low-poly sphere per droplet: rings x segments (144 triangles) with exact smooth normals; at
+# the sizes where the mesh is used a droplet spans a few pixels, so the facets never show.
+MESH_RINGS, MESH_SEGMENTS = 6, 12
+
+
+def droplet_geometry(shot: Shot, pool_size: int) -> str:
+    choice = shot.render.droplet_geometry
+    if choice == "auto":
+        return "mesh" if pool_size > MESH_ABOVE else "spheres"
+    return choice
+
+
+def unit_sphere(rings: int = MESH_RINGS, segments: int = MESH_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """Unit sphere vertices (V, 3) (which are also its normals) and triangles (F, 3)."""
+    theta = np.linspace(0, np.pi, rings + 1)
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    verts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
+    faces = []
+    for r in range(rings):
+        for k in range(segments):
+            a, b = r * segments + k, r * segments + (k + 1) % segments
+            c, d = a + segments, b + segments
+            faces += [(a, c, b), (b, c, d)]
+    return verts, np.array(faces, dtype=np.uint32)
+
+
+def droplet_mesh(pool_size: int) -> mi.Mesh:
+    """One mesh of `pool_size` unit spheres (positions set per frame, normals fixed)."""
+    unit, tris = unit_sphere()
+    mesh = mi.Mesh(DROPS_MESH_ID, len(unit) * pool_size, len(tris) * pool_size, has_vertex_normals=True)
+    params = mi.traverse(mesh)
+    offsets = (np.arange(pool_size, dtype=np.uint32) * len(unit))[:, None, None]
+    params["faces"] = mi.UInt32((tris[None] + offsets).ravel())
+    # A scaled, moved sphere keeps its unit normals: set once, never per frame.
+    params["vertex_normals"] = mi.Float(np.tile(unit, (pool_size, 1)).astype(np.float32).ravel())
+    params["vertex_positions"] = mi.Float(np.zeros(len(unit) * pool_size * 3, np.float32))
+    params.update()
+    return mesh
+
+
+def mesh_positions(frame: FrameData, pool_size: int, parked: np.ndarray) -> np.ndarray:
+    """Flat float32 vertex positions of the pool: the frame's droplets, then parked ones."""
+    unit, _ = unit_sphere()
+    centres = np.empty((pool_size, 3))
+    radii = np.full(pool_size, PARK_RADIUS)
+    centres[:] = parked
+    n = len(frame.radii)
+    centres[:n], radii[:n] = frame.centres, frame.radii
+    return (centres[:, None, :] + radii[:, None, None] * unit[None]).astype(np.float32).ravel()
 
 
 # --- per-frame updates -------------------------------------------------------------------------
@@ -405,9 +474,12 @@ class FrameUpdater:
         self.shot = shot
         self.params = mi.traverse(scene)
         self.pool_size = pool_size
-        self._parked = sphere_matrix(park_centre(shot), PARK_RADIUS)
+        self.geometry = droplet_geometry(shot, pool_size)
+        self._park_centre = park_centre(shot)
+        self._parked = sphere_matrix(self._park_centre, PARK_RADIUS)
         self._placed = pool_size  # force every sphere to be written on the first update
-        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, f"{drop_key(0)}.to_world" if pool_size else ROUGHNESS_KEY):
+        drops = f"{DROPS_MESH_ID}.vertex_positions" if self.geometry == "mesh" else f"{drop_key(0)}.to_world"
+        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, *((drops,) if pool_size else ())):
             if key not in self.params:
                 raise KeyError(f"scene has no parameter {key!r}")
 
@@ -416,11 +488,17 @@ class FrameUpdater:
         if n > self.pool_size:
             raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} spheres")
         p = self.params
-        for i in range(n):
-            p[f"{drop_key(i)}.to_world"] = _matrix(sphere_matrix(frame.centres[i], frame.radii[i]))
-        # Only spheres that were placed last frame need parking again.
-        for i in range(n, max(self._placed, n)):
-            p[f"{drop_key(i)}.to_world"] = _matrix(self._parked)
+        if self.geometry == "mesh" and self.pool_size:
+            # Moving vertices is data, not code: the BVH is rebuilt, no kernel recompiles.
+            p[f"{DROPS_MESH_ID}.vertex_positions"] = mi.Float(
+                mesh_positions(frame, self.pool_size, self._park_centre)
+            )
+        else:
+            for i in range(n):
+                p[f"{drop_key(i)}.to_world"] = _matrix(sphere_matrix(frame.centres[i], frame.radii[i]))
+            # Only spheres that were placed last frame need parking again.
+            for i in range(n, max(self._placed, n)):
+                p[f"{drop_key(i)}.to_world"] = _matrix(self._parked)
         self._placed = n
         p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
         p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))

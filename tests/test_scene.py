@@ -247,14 +247,15 @@ def in_memory_hit(kernel: dict) -> bool:
     return bool(kernel["cache_hit"]) and not kernel["cache_disk"]
 
 
-def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path):
+@pytest.mark.parametrize("geometry", ["spheres", "mesh"])
+def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path, geometry):
     import drjit as dr
 
     from pipeline.render import ShotRenderer
 
     if not render_variant.startswith(("llvm", "cuda")):
         pytest.skip("kernel history exists only in the JIT variants")
-    shot = small_shot(render={"resolution": [64, 36], "spp": 4})
+    shot = small_shot(render={"resolution": [64, 36], "spp": 4, "droplet_geometry": geometry})
     # Droplets come and go: 3, then 1, then 4, then 0 on the surface (the pool holds 4).
     tables = [
         droplet_table([[0.3, 0.6], [0.5, 0.5], [0.7, 0.4]], [0.003] * 3, shot),
@@ -358,3 +359,53 @@ def test_the_trail_is_glossier(render_variant):
     assert gloss_ratio(0.05, 0.6) > 1.1
     # Roughness swapped (the trail rougher than the dry wall): the check must fail.
     assert gloss_ratio(0.6, 0.05) < 1.0
+
+
+def test_merged_mesh_pool_places_droplets_like_the_spheres(render_variant):
+    import mitsuba as mi
+
+    from pipeline.scene import (
+        DROPS_MESH_ID,
+        PARK_RADIUS,
+        droplet_geometry,
+        park_centre,
+        scene_dict,
+        unit_sphere,
+    )
+
+    shot = small_shot(render={"droplet_geometry": "mesh"})
+    surface = build_surface(shot.surface)
+    first = first_frame(shot, surface, [[0.3, 0.6], [0.7, 0.4]], [0.01, 0.006])
+    d = scene_dict(shot, surface, first, pool_size=3)
+    assert not any(k.startswith("drop0") for k in d)
+    mesh = d[DROPS_MESH_ID]
+    verts = np.array(mi.traverse(mesh)["vertex_positions"]).reshape(3, len(unit_sphere()[0]), 3)
+    for i in range(2):  # every vertex of droplet i lies on its sphere
+        np.testing.assert_allclose(
+            np.linalg.norm(verts[i] - first.centres[i], axis=-1), first.radii[i], rtol=1e-5
+        )
+    np.testing.assert_allclose(np.linalg.norm(verts[2] - park_centre(shot), axis=-1), PARK_RADIUS, rtol=1e-3)
+    # auto: analytic spheres for the pools the shipped shots need, the mesh for big ones.
+    auto = small_shot()
+    assert droplet_geometry(auto, 40) == "spheres" and droplet_geometry(auto, 1000) == "mesh"
+
+    # Both pools render the same droplet alike (the mesh's facets are sub-pixel here) ...
+    assert pool_mismatch("mesh", 1.0) < 0.3
+    # ... and the same check rejects a mesh droplet of the wrong size.
+    assert pool_mismatch("mesh", 0.7) > 0.5
+
+
+def pool_mismatch(geometry: str, radius_scale: float) -> float:
+    """Mean |image - sphere image| near one large cap, relative to what the cap changes there."""
+    shots = {
+        g: small_shot(render={"droplet_geometry": g}, droplets={"contact_angle": 80.0})
+        for g in ("spheres", geometry)
+    }
+    surface = build_surface(shots["spheres"].surface)
+    spheres = render_single(shots["spheres"], surface, [[0.5, 0.5]], [0.02], spp=64)
+    other = render_single(shots[geometry], surface, [[0.5, 0.5]], [0.02 * radius_scale], spp=64)
+    without = render_single(shots["spheres"], surface, [], [], spp=64)
+    h, w = spheres.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    near = np.hypot(xx - w / 2 + 0.5, yy - h / 2 + 0.5) < 6
+    return float(np.abs(other - spheres)[near].mean() / np.abs(spheres - without)[near].mean())
