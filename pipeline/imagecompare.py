@@ -56,6 +56,9 @@ class Comparison:
     flip: float
     """Mean HDR-FLIP error of test against reference (0 = identical)."""
 
+    def __repr__(self) -> str:  # test reports print this, not a page of p-values
+        return f"Comparison({self.summary()})"
+
     def summary(self) -> str:
         verdict = "pass" if self.passed else "FAIL"
         return f"{verdict}: {100 * self.pass_fraction:.2f}% of channels pass (p > {self.alpha:.2e}), HDR-FLIP {self.flip:.4f}"
