@@ -13,6 +13,7 @@ All figures are ratios of times measured here, in this process, on the same mach
 
 from __future__ import annotations
 
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -30,6 +31,15 @@ FRAMES = 6
 DROPLET_COUNTS = tuple(
     int(c) for c in __import__("os").environ.get("BENCH_COUNTS", "10,100,1000,10000").split(",")
 )
+
+
+def _rss_mb() -> float:
+    """Resident memory of this process in MB (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError):
+        return 0.0
 
 
 def _timed(fn, repeats: int) -> float:
@@ -114,11 +124,16 @@ def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, flo
 
         # Interleaved, twice, so drift in the machine's load affects all three alike.
         t_pipe = t_bare = t_reload = 0.0
+        grow_pipe = grow_reload = 0.0
         for _ in range(2):
+            before = _rss_mb()
             t_pipe += _timed(pipeline_batch, 1) / frames / 2
+            grow_pipe += (_rss_mb() - before) / (2 * frames) / 2
             t_bare += _timed(bare_frame, frames) / 2
+            before = _rss_mb()
             t_reload += _timed(reload_frame, frames) / 2
-        return t_pipe, t_bare, t_reload, renderer.pool_size
+            grow_reload += (_rss_mb() - before) / (frames + 1) / 2
+        return t_pipe, t_bare, t_reload, renderer.pool_size, grow_pipe, grow_reload
 
 
 def bench_render(shot_path: Path = DEFAULT_SHOT, resolution=RESOLUTION, frames: int = FRAMES) -> None:
@@ -130,13 +145,17 @@ def bench_render(shot_path: Path = DEFAULT_SHOT, resolution=RESOLUTION, frames: 
         f"bench render: {base_shot.shot.name}, {resolution[0]}x{resolution[1]}, {variant}, "
         f"{frames} frames per loop"
     )
-    print("  spp   pipeline  bare render  rebuild/frame   pipeline/bare (<= 1.05)   rebuild/pipeline (>= 2)")
+    print(
+        "  spp   pipeline  bare render  rebuild/frame   pipeline/bare (<= 1.05)   rebuild/pipeline (>= 2)"
+        "   memory growth MB/frame (pipeline, rebuild)"
+    )
     for spp in SPP_LEVELS:
         shot = base_shot.with_overrides("render", spp=spp)
-        t_pipe, t_bare, t_reload, pool = _loops(shot, variant, spp, frames)
+        t_pipe, t_bare, t_reload, pool, grow_pipe, grow_reload = _loops(shot, variant, spp, frames)
         print(
             f"  {spp:3d}   {t_pipe:7.3f} s  {t_bare:8.3f} s  {t_reload:10.3f} s   "
             f"{t_pipe / t_bare:14.3f}           {t_reload / t_pipe:12.2f}x"
+            f"              {grow_pipe:+.1f}, {grow_reload:+.1f}"
         )
     print(
         f"  (pipeline = read sim frame + update {pool} pool spheres and the trail maps + render + write EXR)"

@@ -122,7 +122,7 @@ def cmd_refs(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .render import prepare_render, render_shot
+    from .render import prepare_render, progress_bar, render_shot
 
     shot, frames, variant, sim, paths = prepare_render(
         args.shot, frames=args.frames, spp=args.spp, resolution=args.resolution, variant=args.variant,
@@ -130,7 +130,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     )
     result = render_shot(
         shot, paths, frames, variant, overwrite=args.overwrite, preview=args.preview,
-        progress=_progress_bar(f"render {shot.shot.name}"), sim=sim,
+        progress=progress_bar(f"render {shot.shot.name}"), sim=sim,
     )
     per_frame = sum(result.seconds) / max(len(result.seconds), 1)
     print(

@@ -138,8 +138,8 @@ class RenderSection(_Section):
     aovs: bool = False
     """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
     droplet_geometry: Literal["auto", "spheres", "mesh"] = "auto"
-    """Droplet pool: analytic `spheres`, or one merged `mesh` (144 triangles per droplet, smooth
-    normals; faster for many droplets); auto: spheres up to 64 droplets, the mesh above."""
+    """Droplet pool: analytic `spheres`, or one merged `mesh` (144 flat-shaded triangles per
+    droplet; faster for many droplets); auto: spheres up to 64 droplets, the mesh above."""
     transparent_shadows: bool = True
     """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
     Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""

@@ -409,8 +409,10 @@ DROPS_MESH_ID = "drops"
 # Above this many droplets in the pool one merged mesh renders faster than analytic spheres
 # (`droplets bench render` here: equal at 10, mesh 1.35x faster at 100, 3x at 1000).
 MESH_ABOVE = 64
-# Low-poly sphere per droplet: rings x segments (144 triangles) with exact smooth normals; at
-# the sizes where the mesh is used a droplet spans a few pixels, so the facets never show.
+# Low-poly sphere per droplet: rings x segments (144 triangles), flat-shaded. Smooth vertex
+# normals were tried: on a dielectric they disagree with the geometry, paths get trapped
+# bouncing inside and frames took 2.4x longer. At the sizes where the mesh is used a droplet
+# spans a few pixels, so the facets do not show.
 MESH_RINGS, MESH_SEGMENTS = 6, 12
 
 
@@ -422,7 +424,7 @@ def droplet_geometry(shot: Shot, pool_size: int) -> str:
 
 
 def unit_sphere(rings: int = MESH_RINGS, segments: int = MESH_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
-    """Unit sphere vertices (V, 3) (which are also its normals) and triangles (F, 3)."""
+    """Unit sphere vertices (V, 3) and outward-facing triangles (F, 3)."""
     theta = np.linspace(0, np.pi, rings + 1)
     phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
     t, p = np.meshgrid(theta, phi, indexing="ij")
@@ -437,14 +439,12 @@ def unit_sphere(rings: int = MESH_RINGS, segments: int = MESH_SEGMENTS) -> tuple
 
 
 def droplet_mesh(pool_size: int) -> mi.Mesh:
-    """One mesh of `pool_size` unit spheres (positions set per frame, normals fixed)."""
+    """One mesh of `pool_size` unit spheres (positions set per frame), flat-shaded."""
     unit, tris = unit_sphere()
-    mesh = mi.Mesh(DROPS_MESH_ID, len(unit) * pool_size, len(tris) * pool_size, has_vertex_normals=True)
+    mesh = mi.Mesh(DROPS_MESH_ID, len(unit) * pool_size, len(tris) * pool_size)
     params = mi.traverse(mesh)
     offsets = (np.arange(pool_size, dtype=np.uint32) * len(unit))[:, None, None]
     params["faces"] = mi.UInt32((tris[None] + offsets).ravel())
-    # A scaled, moved sphere keeps its unit normals: set once, never per frame.
-    params["vertex_normals"] = mi.Float(np.tile(unit, (pool_size, 1)).astype(np.float32).ravel())
     params["vertex_positions"] = mi.Float(np.zeros(len(unit) * pool_size * 3, np.float32))
     params.update()
     return mesh

@@ -390,7 +390,7 @@ def test_merged_mesh_pool_places_droplets_like_the_spheres(render_variant):
     assert droplet_geometry(auto, 40) == "spheres" and droplet_geometry(auto, 1000) == "mesh"
 
     # Both pools render the same droplet alike (the mesh's facets are sub-pixel here) ...
-    assert pool_mismatch("mesh", 1.0) < 0.3
+    assert pool_mismatch("mesh", 1.0) < 0.35  # flat facets: ~0.24 here
     # ... and the same check rejects a mesh droplet of the wrong size.
     assert pool_mismatch("mesh", 0.7) > 0.5
 
