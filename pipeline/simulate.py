@@ -30,9 +30,12 @@ from .trail import SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
-def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
-    """Bilinearly interpolated unit normal of a (rows, cols, 3) tangent-space map at (u, v).
+FASTMATH = {"arcp", "contract"}  # reciprocals and fused multiply-adds: deterministic, no reordering
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def bilinear_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
+    """Bilinear interpolation (not yet normalised) of a (rows, cols, 3) normal map at (u, v).
 
     Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
     edges the edge texels extend (clamp), as the render's bitmap lookup does.
@@ -54,33 +57,48 @@ def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float
     nx = w00 * normals[r0, c0, 0] + w01 * normals[r0, c1, 0] + w10 * normals[r1, c0, 0] + w11 * normals[r1, c1, 0]
     ny = w00 * normals[r0, c0, 1] + w01 * normals[r0, c1, 1] + w10 * normals[r1, c0, 1] + w11 * normals[r1, c1, 1]
     nz = w00 * normals[r0, c0, 2] + w01 * normals[r0, c1, 2] + w10 * normals[r1, c0, 2] + w11 * normals[r1, c1, 2]
+    return nx, ny, nz
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
+    """The unit normal N at (u, v): the bilinear interpolation, normalised (model.md section 2)."""
+    nx, ny, nz = bilinear_normal(normals, u, v)
     inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
     return nx * inv, ny * inv, nz * inv
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def gram_schmidt(
     fx: float, fy: float, fz: float, nx: float, ny: float, nz: float
 ) -> tuple[float, float, float]:
-    """d = f - (N . f) N (eq. 2): the part of the external force tangent to the bump."""
+    """d = f - (N . f) N (eq. 2) for a unit N: the part of the external force tangent to the bump."""
     fn = fx * nx + fy * ny + fz * nz
     return fx - fn * nx, fy - fn * ny, fz - fn * nz
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def substep(
     px: float, py: float, ux: float, uy: float, mass: float, normals: np.ndarray,
     width: float, height: float, gx: float, gy: float, gz: float,
     affinity: float, max_speed: float, bump_epsilon: float, bumpy_factor: float, dt: float,
 ) -> tuple[float, float, float, float]:
-    """One substep of one droplet; returns the new (x, y, vx, vy) in metres and m/s."""
-    nx, ny, nz = sample_normal(normals, px / width, py / height)
-    dx, dy, dz = gram_schmidt(mass * gx, mass * gy, mass * gz, nx, ny, nz)
+    """One substep of one droplet; returns the new (x, y, vx, vy) in metres and m/s.
+
+    Square roots and divisions bound this loop's speed, so the unit normal is never formed:
+    with n the interpolated normal, N = n / |n|, d = f - (n . f) n / (n . n), and the bumpiness
+    test N . N' = n_z / |n| < 1 - epsilon is compared squared (n_z > 0 on any height field).
+    """
+    nx, ny, nz = bilinear_normal(normals, px / width, py / height)
+    n2 = nx * nx + ny * ny + nz * nz
+    fx, fy, fz = mass * gx, mass * gy, mass * gz
+    fn = (fx * nx + fy * ny + fz * nz) / n2
+    dx, dy, dz = fx - fn * nx, fy - fn * ny, fz - fn * nz  # eq. 2
     drive = math.sqrt(dx * dx + dy * dy + dz * dz)
     net = drive - affinity  # |d| - alpha: the net push along d^ (eq. 5)
     if net >= 0.0:
         if drive > 0.0:
-            k = net / mass * dt / drive
+            k = net * dt / (mass * drive)
             # v + a dt, then eq. 7: the component along N' (here z) is projected away.
             ux += k * dx
             uy += k * dy
@@ -91,11 +109,13 @@ def substep(
             slower = max(speed + net / mass * dt, 0.0)
             ux *= slower / speed
             uy *= slower / speed
-    cap = max_speed * bumpy_factor if nz < 1.0 - bump_epsilon else max_speed
-    speed = math.sqrt(ux * ux + uy * uy)
-    if speed > cap:
-        ux *= cap / speed
-        uy *= cap / speed
+    smooth = 1.0 - bump_epsilon
+    cap = max_speed * bumpy_factor if nz * nz < smooth * smooth * n2 else max_speed
+    speed2 = ux * ux + uy * uy
+    if speed2 > cap * cap:
+        scale = cap / math.sqrt(speed2)
+        ux *= scale
+        uy *= scale
     return px + ux * dt, py + uy * dt, ux, uy
 
 
@@ -103,7 +123,7 @@ def substep(
 CHUNK = 128
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def advance_frame(
     x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, radius: np.ndarray,
     mass: np.ndarray, alive: np.ndarray, stamp_x: np.ndarray, stamp_y: np.ndarray,
@@ -164,7 +184,7 @@ def advance_frame(
                 stamp_x[i], stamp_y[i] = x[i], y[i]
 
 
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _emit(segments, i, k, x0, y0, x1, y1, a) -> None:
     segments[i, k, 0] = x0
     segments[i, k, 1] = y0
@@ -289,6 +309,10 @@ def initial_droplets(shot: Shot, rng: np.random.Generator) -> DropletState:
     x = rng.uniform(u0, u1, n) * width
     y = rng.uniform(v0, v1, n) * height
     radius = rng.uniform(shot.droplets.radius[0], shot.droplets.radius[1], n)
+    # Number droplets top to bottom, left to right: neighbours in memory are neighbours on the
+    # surface, so the kernels' normal-map reads and trail writes stay cache-friendly.
+    order = np.lexsort((x, -y))
+    x, y, radius = x[order], y[order], radius[order]
     zeros = np.zeros(n)
     return DropletState(
         id=np.arange(n, dtype=np.int64), x=x, y=y, vx=zeros.copy(), vy=zeros.copy(), radius=radius,

@@ -31,7 +31,8 @@ def stamp_capsules(
     """Stamp capsules into `wetness` (rows, cols) in place.
 
     segments: float64 (n, capacity, 5) rows (x0, y0, x1, y1, a) in metres, of which the first
-    counts[i] of droplet i are used. width, height: the surface size in metres. Rows are dealt
+    counts[i] of droplet i are used; each droplet's segments chain end to start, the first
+    starting where its disc was stamped whole (a zero-length segment). width, height: the surface size in metres. Rows are dealt
     to `bands` threads in interleaved stripes, so each texel has exactly one writer and the work
     stays balanced wherever the droplets are.
     """
@@ -46,15 +47,28 @@ def stamp_capsules(
                 x0, y0 = segments[i, k, 0], segments[i, k, 1]
                 x1, y1, a = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
                 reach = a + 0.5 * texel  # coverage fades to zero half a texel outside the contact line
-                # y runs up the slope, rows run down the image.
-                r0 = max(0, int(math.floor((height - (max(y0, y1) + reach)) / th)))
-                r1 = min(rows - 1, int(math.floor((height - (min(y0, y1) - reach)) / th)))
-                c0 = max(0, int(math.floor((min(x0, x1) - reach) / tw)))
-                c1 = min(cols - 1, int(math.floor((max(x0, x1) + reach) / tw)))
                 sx = x1 - x0
                 sy = y1 - y0
                 length2 = sx * sx + sy * sy
                 inv_length2 = 1.0 / length2 if length2 > 0.0 else 0.0
+                # A droplet's segments chain (the first starts at its initial spot), so the disc
+                # around (x0, y0) is already stamped, identically: only the half capsule ahead
+                # of it is new, and its box is up to a third smaller than the whole capsule's.
+                side_x = reach
+                side_y = reach
+                if length2 > 0.0:
+                    inv_length = math.sqrt(inv_length2)
+                    side_x = abs(sy) * inv_length * reach
+                    side_y = abs(sx) * inv_length * reach
+                x_lo = min(x0 - side_x, x1 - reach)
+                x_hi = max(x0 + side_x, x1 + reach)
+                y_lo = min(y0 - side_y, y1 - reach)
+                y_hi = max(y0 + side_y, y1 + reach)
+                # y runs up the slope, rows run down the image.
+                r0 = max(0, int(math.floor((height - y_hi) / th)))
+                r1 = min(rows - 1, int(math.floor((height - y_lo) / th)))
+                c0 = max(0, int(math.floor(x_lo / tw)))
+                c1 = min(cols - 1, int(math.floor(x_hi / tw)))
                 for r in range(r0, r1 + 1):
                     if (r // STRIPE) % bands != band:
                         continue
