@@ -255,3 +255,19 @@ def test_scalar_variant_renders_with_aovs(tmp_path, render_variant):
         mi.set_variant(render_variant)  # the other tests share this process's variant
     data, header = read_exr(out / "frames" / "tiny.0002.exr")
     assert header["variant"] == "scalar_rgb" and "droplet.Y" in data and data["RGBA"].shape == (18, 32, 4)
+
+
+def test_an_envmap_shot_renders(tmp_path, render_variant):
+    from pipeline.frames import write_exr
+
+    # A lat-long sky: bright band at the top rows, dark below (linear RGB, float32).
+    sky = np.zeros((16, 32, 3), np.float32)
+    sky[:6] = (0.9, 0.95, 1.0)
+    sky[6:] = 0.05
+    write_exr(tmp_path / "sky.exr", {"RGB": sky})
+    text = TINY.replace("frames = 6", "frames = 2") + '\n[light]\ntype = "envmap"\nenvmap = "sky.exr"\n'
+    shot = write_shot(tmp_path, text)
+    out = tmp_path / "out"
+    assert main(["render", str(shot), "--out", str(out), "--frames", "1", *RENDER_TINY]) == 0
+    rgba = read_exr(out / "frames" / "tiny.0001.exr")[0]["RGBA"].astype(np.float32)
+    assert np.isfinite(rgba).all() and rgba[..., :3].mean() > 0.005

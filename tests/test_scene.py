@@ -409,3 +409,29 @@ def pool_mismatch(geometry: str, radius_scale: float) -> float:
     yy, xx = np.mgrid[0:h, 0:w]
     near = np.hypot(xx - w / 2 + 0.5, yy - h / 2 + 0.5) < 6
     return float(np.abs(other - spheres)[near].mean() / np.abs(spheres - without)[near].mean())
+
+
+def sunlit_drop_brightness(transparent_shadows: bool) -> float:
+    """Mean brightness under one cap relative to the sunlit plaster around it."""
+    shot = small_shot(
+        surface={"texture": "flat", "resolution": 32},
+        light={"type": "sunsky", "sun_direction": (0.0, -0.6, 0.8)},
+        render={"transparent_shadows": transparent_shadows},
+        droplets={"contact_angle": 60.0},
+        trail={"wet_darkening": 0.0},
+    )
+    img = render_single(shot, build_surface(shot.surface), [[0.5, 0.5]], [0.015], spp=64).mean(axis=-1)
+    h, w = img.shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    r = np.hypot(xx - w / 2 + 0.5, yy - h / 2 + 0.5)
+    return float(img[r < 2.5].mean() / img[(r > 8) & (r < 14)].mean())
+
+
+def test_sunlit_droplets_are_not_black(render_variant):
+    if render_variant.startswith("scalar"):
+        pytest.skip("the scalar fallback uses Mitsuba's path integrator")
+    # Transparent shadows: sunlight reaches the plaster under the drop (about 2/3 as bright
+    # here, the rest lost to Fresnel reflection and refraction of the view).
+    assert sunlit_drop_brightness(True) > 0.5
+    # Mitsuba's `path` (glass blocks shadow rays): the same check sees the black drop.
+    assert sunlit_drop_brightness(False) < 0.4
