@@ -13,6 +13,7 @@ All figures are ratios of times measured here, in this process, on the same mach
 
 from __future__ import annotations
 
+import math
 import os
 import tempfile
 import time
@@ -51,21 +52,26 @@ def _timed(fn, repeats: int) -> float:
     return (time.perf_counter() - start) / repeats
 
 
-def _random_droplets(shot, count: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+def _random_droplets(
+    shot, count: int, rng: np.random.Generator, scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
     """Sphere centres and radii of `count` droplets spread over the surface (shot's size range)."""
     from .droplet import centre_depth, sphere_radius
 
     x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
     w, h = shot.surface.size
-    a = rng.uniform(*shot.droplets.radius, count)
+    a = scale * rng.uniform(*shot.droplets.radius, count)
     uv = rng.uniform(0.05, 0.95, (count, 2))
     pos = ((uv[:, 0] - 0.5) * w)[:, None] * x_axis + ((uv[:, 1] - 0.5) * h)[:, None] * v_axis
     theta = shot.droplets.contact_angle
     return pos - centre_depth(a, theta)[:, None] * normal, sphere_radius(a, theta)
 
 
-def _scaling(shot, surface, count: int, geometry: str, spp: int) -> tuple[float, float]:
-    """(seconds per frame: update + render, seconds to build the scene) for `count` droplets."""
+def _scaling(
+    shot, surface, count: int, geometry: str, spp: int, same_cover: bool = False
+) -> tuple[float, float]:
+    """(seconds per frame: update + render, seconds to build the scene) for `count` droplets;
+    `same_cover` shrinks them so they cover as much of the surface as DROPLET_COUNTS[0] do."""
     import mitsuba as mi
 
     from .scene import FrameData, FrameUpdater, scene_dict
@@ -74,6 +80,8 @@ def _scaling(shot, surface, count: int, geometry: str, spp: int) -> tuple[float,
     frames = []
     for _ in range(3):
         centres, radii = _random_droplets(shot, count, rng)
+        if same_cover:  # keep the covered area (and so the light paths through water) fixed
+            centres, radii = _random_droplets(shot, count, rng, math.sqrt(DROPLET_COUNTS[0] / count))
         frames.append(FrameData(centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo))
     start = time.perf_counter()
     shot = shot.with_overrides("render", droplet_geometry=geometry)
@@ -175,3 +183,9 @@ def bench_render(shot_path: Path = DEFAULT_SHOT, resolution=RESOLUTION, frames: 
                 f"({per_frame / base[geometry]:.2f}x of {DROPLET_COUNTS[0]}; scene build {build:.2f} s)"
             )
     print("  target: 10000 droplets no more than 2x the time of 10")
+    print("  the same at constant coverage (radii scaled so all counts cover what 10 droplets do):")
+    for geometry in ("spheres", "mesh"):
+        for count in DROPLET_COUNTS[1:]:
+            per_frame, _ = _scaling(base_shot, surface, count, geometry, SPP, same_cover=True)
+            ratio = per_frame / base[geometry]
+            print(f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame ({ratio:.2f}x of 10)")
