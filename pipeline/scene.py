@@ -14,6 +14,8 @@ flipped vertically on its way in (`to_mitsuba_rows`).
 A droplet is a `dielectric` sphere of radius R = a / sin(theta) centred R cos(theta) below the
 surface (model.md section 5); the pool holds a fixed number of spheres and parks the unused
 ones, shrunk, behind the surface, so droplets can come and go without changing the scene's shape.
+Pools above MESH_ABOVE droplets are one merged, flat-shaded triangle mesh instead (measured
+faster there, see `droplets bench render`), updated through its vertex positions.
 """
 
 from __future__ import annotations
@@ -332,8 +334,9 @@ def _lights(shot: Shot) -> dict[str, Any]:
 
 
 def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
-    """`path` (or the droplet-aware `droplet_path` under a sun) with the shot's depth; wrapped in
-    `aov` for depth, shading normal and albedo when aovs are asked for."""
+    """`droplet_path` (transparent shadows; `path` when render.transparent_shadows is false or in
+    a scalar variant) with the shot's depth; wrapped in `aov` for depth, shading normal and
+    albedo when aovs are asked for."""
     kind = "path"
     # A Python integrator in a scalar variant runs Python per sample (hours per frame): the scalar
     # fallback keeps Mitsuba's own `path` and so the black-shadow limitation under a sun.
