@@ -154,6 +154,8 @@ class CameraSection(_Section):
     """Up vector of the image; default: up the slope of the surface (world +z on a wall)."""
     fov: float = Field(40.0, gt=0, lt=180)
     """Horizontal field of view in degrees."""
+    framing: Literal["fit", "fill"] = "fit"
+    """Default camera (no position): `fit` shows the whole surface, `fill` crops it to fill the frame."""
     aperture: PositiveFloat | None = None
     """Lens aperture radius in metres; with focus_distance makes a thin-lens (defocus) camera."""
     focus_distance: PositiveFloat | None = None

@@ -164,7 +164,8 @@ class CameraPlacement:
 
 
 def camera_placement(shot: Shot) -> CameraPlacement:
-    """The shot's camera, or by default one on the surface normal that frames the whole surface."""
+    """The shot's camera, or by default one on the surface normal that frames the surface
+    (`framing`: all of it, or cropped to fill the frame)."""
     cam = shot.camera
     _, v_axis, normal = (_vec(a) for a in surface_frame(shot.surface.tilt))
     target = _vec(cam.target) if cam.target is not None else np.zeros(3)
@@ -176,7 +177,10 @@ def camera_placement(shot: Shot) -> CameraPlacement:
     tan_x = math.tan(math.radians(cam.fov) / 2)
     tan_y = tan_x * height_px / width_px
     w, h = shot.surface.size
-    distance = FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
+    if cam.framing == "fill":  # the tighter side fills the frame, a little inside the edges
+        distance = min(w / 2 / tan_x, h / 2 / tan_y) / FRAME_MARGIN
+    else:
+        distance = FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
     return CameraPlacement(target + distance * normal, target, up)
 
 

@@ -138,6 +138,13 @@ def test_default_camera_frames_the_surface_and_thin_lens_when_asked(render_varia
         # Every corner is in view and the surface fills the frame (within the framing margin).
         assert max(extents) < 1.0 and max(extents) > 0.9
 
+        # framing = "fill": no background shows; the tighter side just overflows the frame.
+        filled = camera_placement(shot.with_overrides("camera", framing="fill"))
+        assert np.allclose((filled.target - filled.origin) / np.linalg.norm(filled.target - filled.origin), view)
+        distance = np.linalg.norm(filled.origin - filled.target)
+        half_w, half_h = 0.2 / distance / tan_x, 0.15 / distance / tan_y  # image fractions, on axis
+        assert min(half_w, half_h) == pytest.approx(1.06, rel=1e-6) and max(half_w, half_h) > 1.0
+
     shot = small_shot(camera={"aperture": 0.005, "focus_distance": 0.8})
     d = scene_dict(
         shot, build_surface(shot.surface), first_frame(shot, build_surface(shot.surface), [], []), 0
