@@ -11,6 +11,8 @@ import resource
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from .config import Shot
 from .simulate import Simulation, baseline_frame
 from .surface import build_surface
@@ -26,15 +28,16 @@ def bench_shot(count: int) -> Shot:
 
 
 def measure(sim: Simulation, step: Callable[[Simulation], int], budget_s: float) -> float:
-    """Droplet-substeps per second of `step`, run frame after frame for about `budget_s`."""
+    """Droplet-substeps per second of `step`, frame after frame for about `budget_s`: the median
+    of the per-frame rates, so a burst of load from elsewhere on the machine does not skew it."""
     step(sim)  # warm-up: JIT compilation and first-touch allocations are not throughput
-    work = 0
+    rates = []
     start = time.perf_counter()
-    while True:
-        work += step(sim)
-        elapsed = time.perf_counter() - start
-        if elapsed >= budget_s or sim.frame >= 200:
-            return work / elapsed
+    while time.perf_counter() - start < budget_s and sim.frame < 200:
+        t0 = time.perf_counter()
+        work = step(sim)
+        rates.append(work / (time.perf_counter() - t0))
+    return float(np.median(rates))
 
 
 def peak_rss_mib() -> float:

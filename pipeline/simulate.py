@@ -27,6 +27,10 @@ from .droplet import droplet_mass
 from .surface import Surface
 from .trail import SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
 
+# OpenMP's threads wake fastest between the two short parallel kernels of a frame (measured
+# here: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first it finds.
+numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
 
 
@@ -133,9 +137,9 @@ def advance_frame(
 ) -> None:
     """Advance every live droplet by `substeps` substeps, in place.
 
-    Within a chunk the substep loop is outside the droplet loop: one droplet's substeps form a
-    long dependency chain (square roots, divisions), and interleaving independent droplets lets
-    the CPU overlap them, several times faster than finishing one droplet at a time.
+    Within a chunk the substep loop is outside the droplet loop and the physics loop has no
+    early exits: one droplet's substeps form a dependency chain of square roots and divisions,
+    and interleaving independent droplets lets the CPU overlap them.
 
     The trail is collected, not stamped, here: a droplet emits a capsule segment from where it
     was last stamped whenever it has moved its contact radius a (a capsule covers a straight
@@ -344,6 +348,7 @@ class Simulation:
         self._nobody = self.state.select(np.zeros(len(self.state.id), dtype=bool))
         self._retired = self._nobody
         self._segments = np.empty((len(self.state.id), self._capacity, SEGMENT_FIELDS))
+        self._counts = np.zeros(len(self.state.id), dtype=np.int64)
         if trail:
             s = self.state
             # The wet spot under each droplet where it starts.
@@ -365,8 +370,9 @@ class Simulation:
         work = n * self.shot.shot.substeps  # the state holds live droplets only
         if self._segments.shape[0] < n:
             self._segments = np.empty((n, self._capacity, SEGMENT_FIELDS))
+            self._counts = np.zeros(n, dtype=np.int64)
         segments = self._segments[:n]
-        counts = np.zeros(n, dtype=np.int64)
+        counts = self._counts[:n]  # advance_frame zeroes what it uses
         advance_frame(
             s.x, s.y, s.vx, s.vy, s.radius, s.mass, s.alive, s.stamp_x, s.stamp_y, self._normals,
             dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
