@@ -11,11 +11,11 @@ import difflib
 import hashlib
 import json
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import tomli_w
+import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
@@ -181,7 +181,7 @@ class LightSection(_Section):
     window_position: Vec3 | None = None
     """studio: window centre in metres; default: up and to the side of the camera."""
     envmap: str | None = None
-    """envmap: image path (EXR/HDR/PNG) relative to the shot file."""
+    """envmap: image path (EXR, or an 8/16-bit PNG/JPEG/TIFF read as sRGB) relative to the shot file."""
     sun_direction: Vec3 | None = None
     """sunsky: direction towards the sun (world, Z up); default from the time and place."""
     latitude: float = Field(48.0, ge=-90, le=90)

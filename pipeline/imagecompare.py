@@ -61,7 +61,8 @@ class Comparison:
 
     def summary(self) -> str:
         verdict = "pass" if self.passed else "FAIL"
-        return f"{verdict}: {100 * self.pass_fraction:.2f}% of channels pass (p > {self.alpha:.2e}), HDR-FLIP {self.flip:.4f}"
+        share = f"{100 * self.pass_fraction:.2f}% of channels pass (p > {self.alpha:.2e})"
+        return f"{verdict}: {share}, HDR-FLIP {self.flip:.4f}"
 
 
 def to_xyz(linear_rgb: np.ndarray) -> np.ndarray:
@@ -72,7 +73,11 @@ def to_xyz(linear_rgb: np.ndarray) -> np.ndarray:
 
 
 def z_test(
-    test_rgb: np.ndarray, ref_rgb: np.ndarray, var_xyz: np.ndarray, spp: int, thresholds: Thresholds = DEFAULT_THRESHOLDS
+    test_rgb: np.ndarray,
+    ref_rgb: np.ndarray,
+    var_xyz: np.ndarray,
+    spp: int,
+    thresholds: Thresholds = DEFAULT_THRESHOLDS,
 ) -> tuple[np.ndarray, float]:
     """Two-sided per-channel p-values (H, W, 3) and the Sidak level for this image's pixel count.
 
@@ -103,7 +108,11 @@ def hdr_flip(test_rgb: np.ndarray, ref_rgb: np.ndarray) -> float:
 
 
 def compare(
-    test_rgb: np.ndarray, ref_rgb: np.ndarray, var_xyz: np.ndarray, spp: int, thresholds: Thresholds = DEFAULT_THRESHOLDS
+    test_rgb: np.ndarray,
+    ref_rgb: np.ndarray,
+    var_xyz: np.ndarray,
+    spp: int,
+    thresholds: Thresholds = DEFAULT_THRESHOLDS,
 ) -> Comparison:
     p, alpha = z_test(test_rgb, ref_rgb, var_xyz, spp, thresholds)
     fraction = float(np.mean(p > alpha))

@@ -25,8 +25,8 @@ _SRGB = colour.RGB_COLOURSPACES["sRGB"]
 def read_image(path: str | Path) -> np.ndarray:
     """Read an image file as linear RGB float32 (H, W, 3).
 
-    8/16-bit images (PNG, JPEG, TIFF) are taken as sRGB-encoded and decoded; EXR and HDR files
-    are taken as linear already.
+    8/16-bit images (PNG, JPEG, TIFF) are taken as sRGB-encoded and decoded; EXR files are taken
+    as linear already. Radiance .hdr has no reader among our dependencies: convert it to EXR.
     """
     path = Path(path)
     suffix = path.suffix.lower()
@@ -36,8 +36,10 @@ def read_image(path: str | Path) -> np.ndarray:
         return read_exr_rgb(path)
     import imageio.v3 as iio
 
-    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit; imageio finds a reader for Radiance .hdr.
-    data = np.asarray(iio.imread(path) if suffix == ".hdr" else iio.imread(path, plugin="pillow"))
+    if suffix == ".hdr":
+        raise ValueError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
+    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit.
+    data = np.asarray(iio.imread(path, plugin="pillow"))
     if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
         data = data[..., :-1]
     if data.ndim == 2:
@@ -49,8 +51,6 @@ def read_image(path: str | Path) -> np.ndarray:
     if np.issubdtype(data.dtype, np.integer):
         encoded = data.astype(np.float64) / np.iinfo(data.dtype).max
         linear = colour.cctf_decoding(encoded, function="sRGB")
-    elif suffix == ".hdr":
-        linear = data.astype(np.float64)
     else:  # float data in a non-HDR container: assume it is encoded like the 8-bit case
         linear = colour.cctf_decoding(np.clip(data, 0, 1), function="sRGB")
     return np.ascontiguousarray(linear, dtype=np.float32)

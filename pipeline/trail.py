@@ -32,9 +32,9 @@ def stamp_capsules(
 
     segments: float64 (n, capacity, 5) rows (x0, y0, x1, y1, a) in metres, of which the first
     counts[i] of droplet i are used; each droplet's segments chain end to start, the first
-    starting where its disc was stamped whole (a zero-length segment). width, height: the surface size in metres. Rows are dealt
-    to `bands` threads in interleaved stripes, so each texel has exactly one writer and the work
-    stays balanced wherever the droplets are.
+    starting where its disc was stamped whole (a zero-length segment). width, height: the
+    surface size in metres. Rows are dealt to `bands` threads in interleaved stripes, so each
+    texel has exactly one writer and the work stays balanced wherever the droplets are.
     """
     rows, cols = wetness.shape
     tw = width / cols

@@ -16,7 +16,14 @@ import pytest
 
 from pipeline.imagecompare import Comparison, Thresholds, compare, write_failure_artifacts
 from pipeline.refcases import (
-    CASES, MUTATIONS, OTHER_SEED, REFERENCE_DIR, TEST_SEED, CaseScene, read_reference, render_case,
+    CASES,
+    MUTATIONS,
+    OTHER_SEED,
+    REFERENCE_DIR,
+    TEST_SEED,
+    CaseScene,
+    read_reference,
+    render_case,
 )
 
 pytestmark = pytest.mark.image

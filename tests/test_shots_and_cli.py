@@ -113,7 +113,8 @@ def test_simulate_writes_the_documented_layout(tmp_path):
     assert main(["simulate", str(write(tmp_path, SMALL)), "--out", str(out)]) == 0
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
     expected = ["shot.toml", "sim", "sim/manifest.json", "sim/normals.exr"]
-    expected += [f"sim/{kind}.{f:04d}.{ext}" for f in range(1, 5) for kind, ext in (("droplets", "npz"), ("trail", "exr"))]
+    per_frame = (("droplets", "npz"), ("trail", "exr"))
+    expected += [f"sim/{kind}.{f:04d}.{ext}" for f in range(1, 5) for kind, ext in per_frame]
     assert files == sorted(expected)
     table = read_droplets(out / "sim" / "droplets.0004.npz")
     assert tuple(table) == DROPLET_FIELDS
@@ -136,7 +137,8 @@ def test_frames_option_and_default_output_folder(tmp_path, monkeypatch):
 
 
 def digest(folder: Path) -> dict[str, str]:
-    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in folder.rglob("*") if p.is_file()}
+    files = (p for p in folder.rglob("*") if p.is_file())
+    return {p.relative_to(folder).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
 
 
 def test_two_runs_give_byte_identical_output(tmp_path):
