@@ -271,3 +271,16 @@ def test_an_envmap_shot_renders(tmp_path, render_variant):
     assert main(["render", str(shot), "--out", str(out), "--frames", "1", *RENDER_TINY]) == 0
     rgba = read_exr(out / "frames" / "tiny.0001.exr")[0]["RGBA"].astype(np.float32)
     assert np.isfinite(rgba).all() and rgba[..., :3].mean() > 0.005
+
+
+def test_same_shot_and_seed_render_the_same_bytes(tmp_path, render_variant):
+    """Two renders of the same simulated frames, in fresh folders, are identical files."""
+    shot = write_shot(tmp_path, TINY.replace("aovs = true", "aovs = false"))
+    digests = []
+    for run in ("a", "b"):
+        out = tmp_path / run
+        assert main(["render", str(shot), "--out", str(out), "--frames", "2-3", *RENDER_TINY]) == 0
+        digests.append({p.name: p.read_bytes() for p in sorted((out / "frames").glob("*.exr"))})
+    assert list(digests[0]) == ["tiny.0002.exr", "tiny.0003.exr"]
+    assert digests[0] == digests[1]
+    assert digests[0]["tiny.0002.exr"] != digests[0]["tiny.0003.exr"]  # seed = frame, droplets moved
