@@ -348,7 +348,9 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
         from .integrators import register
 
         kind = register()
-    inner = {"type": kind, "max_depth": shot.render.max_depth}
+    inner: dict[str, Any] = {"type": kind, "max_depth": shot.render.max_depth}
+    if kind != "path":  # shadow rays weigh droplet interfaces by the droplets' own Fresnel
+        inner["eta"] = shot.droplets.ior / AIR_IOR
     if not aovs:
         return inner
     return {"type": "aov", "aovs": "z:depth,n:sh_normal,alb:albedo", "image": inner}
