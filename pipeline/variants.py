@@ -77,7 +77,9 @@ def probe() -> Probe:
     error = None
     if not found.get("llvm"):
         lines = [ln for ln in err.splitlines() if ln.strip()]
-        error = (lines[-1] if lines else f"probe exited with status {rc}")[:300]
+        # An old libLLVM aborts with "LLVM ERROR: Cannot select ..." followed by context lines.
+        cause = [ln for ln in lines if "LLVM ERROR" in ln] or lines[-1:]
+        error = (cause[0].strip() if cause else f"probe exited with status {rc}")[:300]
     return Probe(
         bool(found.get("cuda")),
         bool(found.get("llvm")),
@@ -117,7 +119,7 @@ def choose_variant(requested: str) -> str:
     return VARIANTS["scalar"]
 
 
-_LLVM_FIX = "install libLLVM >= 16 (Debian: apt-get install libllvm19) or set DRJIT_LIBLLVM_PATH"
+_LLVM_FIX = "install libLLVM >= 17 (Debian: apt-get install libllvm19) or set DRJIT_LIBLLVM_PATH"
 
 
 def _llvm_library() -> str:
