@@ -138,6 +138,24 @@ def read_normals(path: Path) -> np.ndarray:
     return read_exr_rgb(path)
 
 
+# --- 8-bit previews ------------------------------------------------------------------------
+
+
+def to_srgb8(rgb: np.ndarray) -> np.ndarray:
+    """Linear Rec.709 -> 8-bit sRGB through colour-science's encoding (clipped, no tone curve)."""
+    import colour
+
+    encoded = colour.cctf_encoding(np.clip(rgb.astype(np.float64), 0.0, 1.0), function="sRGB")
+    return np.round(np.clip(encoded, 0, 1) * 255).astype(np.uint8)
+
+
+def write_png(path: Path, rgb8: np.ndarray) -> None:
+    import imageio.v3 as iio
+
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, rgb8, extension=".png")
+
+
 # --- droplet states --------------------------------------------------------------------------
 
 

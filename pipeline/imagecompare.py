@@ -129,8 +129,7 @@ def write_failure_artifacts(
     folder: Path, name: str, test_rgb: np.ndarray, ref_rgb: np.ndarray, result: Comparison, magnify: float = 8.0
 ) -> Path:
     """Test, reference, magnified |difference| and p-value map, as EXR and PNG, in `folder/name/`."""
-    from .frames import write_exr
-    from .render import to_srgb8, write_png
+    from .frames import to_srgb8, write_exr, write_png
 
     out = folder / name
     out.mkdir(parents=True, exist_ok=True)

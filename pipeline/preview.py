@@ -7,12 +7,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import colour
 import numpy as np
 from PIL import Image, ImageDraw
 
 from .config import Shot
-from .frames import ShotPaths, atomic_path, read_droplets, read_trail
+from .frames import ShotPaths, atomic_path, read_droplets, read_trail, to_srgb8
 from .surface import load_texture
 
 PREVIEW_LONG_SIDE = 768
@@ -33,8 +32,7 @@ def _resize(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
 
 
 def _encode(linear_rgb: np.ndarray) -> Image.Image:
-    srgb = colour.cctf_encoding(np.clip(linear_rgb, 0.0, 1.0), function="sRGB")
-    return Image.fromarray(np.round(srgb * 255).astype(np.uint8), mode="RGB")
+    return Image.fromarray(to_srgb8(linear_rgb), mode="RGB")
 
 
 def _canvas_size(shot: Shot, long_side: int) -> tuple[int, int]:

@@ -21,7 +21,7 @@ import numpy as np
 
 from . import __version__
 from .config import InputError, Shot
-from .frames import ShotPaths, read_droplets, read_exr, read_trail, write_exr
+from .frames import ShotPaths, read_droplets, read_exr, read_trail, to_srgb8, write_exr, write_png
 from .surface import Surface, build_surface
 
 REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
@@ -99,21 +99,6 @@ def exr_channels(image: np.ndarray, mask: np.ndarray | None) -> dict[str, np.nda
 
 
 # --- previews ------------------------------------------------------------------------------
-
-
-def to_srgb8(rgb: np.ndarray) -> np.ndarray:
-    """Linear Rec.709 -> 8-bit sRGB through colour-science's encoding (clipped, no tone curve)."""
-    encoded = colour.cctf_encoding(np.clip(rgb.astype(np.float64), 0.0, 1.0), function="sRGB")
-    return np.round(np.clip(encoded, 0, 1) * 255).astype(np.uint8)
-
-
-def write_png(path: Path, rgb8: np.ndarray) -> None:
-    import imageio.v3 as iio
-
-    from .frames import atomic_path
-
-    with atomic_path(path) as tmp:
-        iio.imwrite(tmp, rgb8, extension=".png")
 
 
 def contact_sheet(pngs: Sequence[Path], path: Path, columns: int = 6, thumb_width: int = 240) -> Path | None:
