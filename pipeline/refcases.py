@@ -19,7 +19,7 @@ import numpy as np
 
 from .config import Shot, load_shot, parse_shot, surface_frame
 from .droplet import droplet_mass
-from .imagecompare import DEFAULT_THRESHOLDS, Thresholds
+from .imagecompare import DEFAULT_THRESHOLDS, Thresholds, to_xyz
 from .surface import Surface, build_surface
 
 REFERENCE_DIR = Path(__file__).resolve().parents[1] / "tests" / "references"
@@ -278,17 +278,11 @@ def render_reference(case: Case, spp: int = REFERENCE_SPP) -> tuple[np.ndarray, 
     second = 0.0
     for k in range(passes):
         rgb, var = render_case(scene, per_pass, seed=1000 + k, variant=LLVM, moments=True)
-        xyz_mean = _xyz(rgb)
+        xyz_mean = to_xyz(rgb)
         mean_rgb = mean_rgb + rgb / passes
         mean_xyz = mean_xyz + xyz_mean / passes
         second = second + (var + xyz_mean * xyz_mean) / passes
     return np.asarray(mean_rgb), np.maximum(second - mean_xyz * mean_xyz, 0.0)
-
-
-def _xyz(rgb: np.ndarray) -> np.ndarray:
-    from .imagecompare import to_xyz
-
-    return to_xyz(rgb)
 
 
 def reference_paths(name: str, folder: Path = REFERENCE_DIR) -> tuple[Path, Path]:

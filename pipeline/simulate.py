@@ -25,16 +25,13 @@ import numpy as np
 from .config import Shot, surface_frame
 from .droplet import droplet_mass
 from .surface import Surface
-from .trail import SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
+from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
 
 # OpenMP's threads wake fastest between the two short parallel kernels of a frame (measured
 # here: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first it finds.
 numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
-
-
-FASTMATH = {"arcp", "contract"}  # reciprocals and fused multiply-adds: deterministic, no reordering
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)

@@ -16,6 +16,9 @@ import numpy as np
 # y along +v from the bottom edge, a the contact radius.
 SEGMENT_FIELDS = 5
 STRIPE = 4  # rows per stripe when stamping in parallel
+# numba fast-math for the kernels: reciprocals and fused multiply-adds only, so results stay
+# deterministic (no reassociation, NaN and infinity keep their meaning).
+FASTMATH = {"arcp", "contract"}
 
 
 def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
@@ -24,7 +27,7 @@ def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
     return max(1, round(resolution * size[1] / longer)), max(1, round(resolution * size[0] / longer))
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath={"arcp", "contract"})
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def stamp_capsules(
     wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, width: float, height: float, bands: int
 ) -> None:
@@ -79,7 +82,7 @@ def stamp_capsules(
                         t = min(1.0, max(0.0, (qx * sx + qy * sy) * inv_length2))
                         ex = qx - t * sx
                         ey = qy - t * sy
-                        # Branch-free so the row vectorises; max() keeps stamping order-independent.
+                        # Branch-free (cheaper than testing first); max() keeps stamping order-independent.
                         cover = min(1.0, max(0.0, (a - math.sqrt(ex * ex + ey * ey)) * inv_texel + 0.5))
                         wetness[r, c] = max(wetness[r, c], cover)
 

@@ -57,10 +57,16 @@ def fail_with_artifacts(label: str, rgb: np.ndarray, ref: np.ndarray, result: Co
     pytest.fail(f"{label}: {why}: {result.summary()}; test, reference, difference and p-values in {folder}")
 
 
+@cache
+def unchanged(name: str):
+    """The unchanged case at the test seed, rendered and compared once per session."""
+    case = CASES[name]
+    return check(name, scene(name), case.variant, TEST_SEED, case.thresholds, name)
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_render_matches_reference(name, references):
-    case = CASES[name]
-    result, rgb, ref = check(name, scene(name), case.variant, TEST_SEED, case.thresholds, name)
+    result, rgb, ref = unchanged(name)
     if not result.passed:
         fail_with_artifacts(name, rgb, ref, result, "differs from its reference")
 
@@ -74,19 +80,13 @@ def test_unchanged_scene_passes_at_another_seed(name, references):
         fail_with_artifacts(f"{name}_seed{OTHER_SEED}", rgb, ref, result, "rejected at another seed")
 
 
-@cache
-def unchanged_passes(name: str) -> bool:
-    case = CASES[name]
-    return check(name, scene(name), case.variant, TEST_SEED, case.thresholds, name)[0].passed
-
-
 @pytest.mark.parametrize("mutation", list(MUTATIONS))
 def test_deliberate_change_is_rejected(mutation, references):
     """A comparison that accepts a wrong picture is too loose. (Rejection only means something
     where the same comparison accepts the unchanged scene: a stale reference rejects everything.)"""
     name, mutate = MUTATIONS[mutation]
     case = CASES[name]
-    assert unchanged_passes(name), f"{name} itself does not match its reference; see test_render_matches_reference"
+    assert unchanged(name)[0].passed, f"{name} itself does not match its reference; see test_render_matches_reference"
     result, _, _ = check(name, mutate(scene(name)), case.variant, TEST_SEED, case.thresholds, f"{name}+{mutation}")
     assert not result.passed, f"{mutation} was accepted as {name}: {result.summary()}"
 
