@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from . import __version__
 from .config import InputError, load_shot
@@ -18,18 +20,30 @@ def _positive_int(text: str) -> int:
     return value
 
 
-def _progress_bar(desc: str):
-    """A progress callback (done, total) drawing a tqdm bar on stderr."""
+def _progress_bar(desc: str) -> Callable[[int, int], None]:
+    """A (done, total) callback drawing a tqdm bar on stderr: frames, seconds per frame (always
+    s/frame, however fast), elapsed and time left."""
     from tqdm import tqdm
 
-    bar: dict[str, tqdm] = {}
+    state: dict[str, Any] = {}
 
     def update(done: int, total: int) -> None:
-        if "bar" not in bar:
-            bar["bar"] = tqdm(total=total, desc=desc, unit="frame", file=sys.stderr, leave=True)
-        bar["bar"].update(done - bar["bar"].n)
+        if "bar" not in state:
+            state["bar"] = tqdm(
+                total=total,
+                desc=desc,
+                unit="frame",
+                file=sys.stderr,
+                leave=True,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} frames [{elapsed}<{remaining}{postfix}]",
+            )
+            state["start"] = time.perf_counter()
+        bar = state["bar"]
+        if done > bar.n:
+            bar.set_postfix_str(f"{(time.perf_counter() - state['start']) / done:.2f} s/frame", refresh=False)
+        bar.update(done - bar.n)
         if done >= total:
-            bar["bar"].close()
+            bar.close()
 
     return update
 
@@ -122,7 +136,7 @@ def cmd_refs(args: argparse.Namespace) -> int:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .render import prepare_render, progress_bar, render_shot
+    from .render import prepare_render, render_shot
 
     shot, frames, variant, sim, paths = prepare_render(
         args.shot, frames=args.frames, spp=args.spp, resolution=args.resolution, variant=args.variant,
@@ -130,7 +144,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     )
     result = render_shot(
         shot, paths, frames, variant, overwrite=args.overwrite, preview=args.preview,
-        progress=progress_bar(f"render {shot.shot.name}"), sim=sim,
+        progress=_progress_bar(f"render {shot.shot.name}"), sim=sim,
     )
     per_frame = sum(result.seconds) / max(len(result.seconds), 1)
     print(

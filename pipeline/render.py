@@ -348,33 +348,3 @@ def prepare_render(
             f"--sim {sim}: has {manifest.get('frames', 0)} frames, frame {max(frame_list)} asked for"
         )
     return shot, frame_list, chosen, sim_paths, paths
-
-
-def progress_bar(desc: str) -> Callable[[int, int], None]:
-    """A (done, total) callback drawing a tqdm bar on stderr: frames, seconds per frame (always
-    s/frame, however fast), elapsed and time left."""
-    import sys
-
-    from tqdm import tqdm
-
-    state: dict[str, Any] = {}
-
-    def update(done: int, total: int) -> None:
-        if "bar" not in state:
-            state["bar"] = tqdm(
-                total=total,
-                desc=desc,
-                unit="frame",
-                file=sys.stderr,
-                leave=True,
-                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} frames [{elapsed}<{remaining}{postfix}]",
-            )
-            state["start"] = time.perf_counter()
-        bar = state["bar"]
-        if done > bar.n:
-            bar.set_postfix_str(f"{(time.perf_counter() - state['start']) / done:.2f} s/frame", refresh=False)
-        bar.update(done - bar.n)
-        if done >= total:
-            bar.close()
-
-    return update
