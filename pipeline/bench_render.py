@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import load_shot, surface_frame
+from .config import load_shot, surface_frame, surface_point
 from .frames import ShotPaths
 
 DEFAULT_SHOT = Path(__file__).resolve().parents[1] / "scenes" / "default.toml"
@@ -58,11 +58,10 @@ def _random_droplets(
     """Sphere centres and radii of `count` droplets spread over the surface (shot's size range)."""
     from .droplet import centre_depth, sphere_radius
 
-    x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
-    w, h = shot.surface.size
+    normal = np.asarray(surface_frame(shot.surface.tilt)[2])
     a = scale * rng.uniform(*shot.droplets.radius, count)
     uv = rng.uniform(0.05, 0.95, (count, 2))
-    pos = ((uv[:, 0] - 0.5) * w)[:, None] * x_axis + ((uv[:, 1] - 0.5) * h)[:, None] * v_axis
+    pos = surface_point(shot.surface, uv)
     theta = shot.droplets.contact_angle
     return pos - centre_depth(a, theta)[:, None] * normal, sphere_radius(a, theta)
 

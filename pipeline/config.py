@@ -385,6 +385,16 @@ def surface_frame(tilt_degrees: float) -> tuple[Vec3, Vec3, Vec3]:
     return x_axis, v_axis, normal
 
 
+def surface_point(surface: SurfaceSection, uv: Any) -> Any:
+    """World positions (n, 3), metres, of surface coordinates uv (n, 2) on the centred surface."""
+    import numpy as np
+
+    x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(surface.tilt))
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    w, h = surface.size
+    return ((uv[:, :1] - 0.5) * w) * x_axis + ((uv[:, 1:] - 0.5) * h) * v_axis
+
+
 def key_reference() -> str:
     """Markdown tables of every shot key with its default and meaning (`droplets keys`, README)."""
     lines: list[str] = []

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Shot, load_shot, parse_shot, surface_frame
+from .config import Shot, load_shot, parse_shot, surface_frame, surface_point
 from .droplet import droplet_mass
 from .imagecompare import DEFAULT_THRESHOLDS, Thresholds, to_xyz
 from .surface import Surface, build_surface
@@ -77,12 +77,10 @@ def place_droplets(shot: Shot, uv: list[tuple[float, float]], radius: list[float
     """A droplet table (model.md section 7) for droplets at rest at the given uv and contact radii."""
     uv_arr = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
     a = np.asarray(radius, dtype=np.float64)
-    x_axis, v_axis, _ = (np.asarray(v) for v in surface_frame(shot.surface.tilt))
-    w, h = shot.surface.size
-    position = (uv_arr[:, :1] - 0.5) * w * x_axis + (uv_arr[:, 1:] - 0.5) * h * v_axis
     n = len(a)
     return {
-        "id": np.arange(n, dtype=np.int64), "uv": uv_arr, "position": position, "velocity": np.zeros((n, 3)),
+        "id": np.arange(n, dtype=np.int64), "uv": uv_arr, "position": surface_point(shot.surface, uv_arr),
+        "velocity": np.zeros((n, 3)),
         "radius": a, "mass": droplet_mass(a, shot.droplets.contact_angle), "alive": np.ones(n, dtype=bool),
     }
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .config import Shot, surface_frame
+from .config import Shot, surface_frame, surface_point
 from .droplet import droplet_mass
 from .surface import Surface
 from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
@@ -396,7 +396,7 @@ class Simulation:
         y = np.concatenate([s.y, r.y])
         vx = np.concatenate([s.vx, r.vx])
         vy = np.concatenate([s.vy, r.vy])
-        position = (x - 0.5 * width)[:, None] * x_axis + (y - 0.5 * height)[:, None] * v_axis
+        position = surface_point(self.shot.surface, np.stack([x / width, y / height], axis=-1))
         return {
             "id": np.concatenate([s.id, r.id]),
             "uv": np.stack([x / width, y / height], axis=-1),

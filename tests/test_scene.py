@@ -35,20 +35,12 @@ def small_shot(**sections) -> Shot:
 
 def droplet_table(uv: np.ndarray, radius: np.ndarray, shot: Shot, alive=None) -> dict[str, np.ndarray]:
     """A droplet frame (model.md section 7) at surface coordinates uv (n, 2)."""
-    x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
-    w, h = shot.surface.size
-    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    n = len(uv)
-    position = ((uv[:, 0] - 0.5) * w)[:, None] * x_axis + ((uv[:, 1] - 0.5) * h)[:, None] * v_axis
-    return {
-        "id": np.arange(n, dtype=np.int64),
-        "uv": uv,
-        "position": position,
-        "velocity": np.zeros((n, 3)),
-        "radius": np.asarray(radius, dtype=np.float64),
-        "mass": np.ones(n),
-        "alive": np.ones(n, bool) if alive is None else np.asarray(alive, bool),
-    }
+    from pipeline.refcases import place_droplets
+
+    table = place_droplets(shot, uv, np.ravel(radius))
+    if alive is not None:
+        table["alive"] = np.asarray(alive, bool)
+    return table
 
 
 def first_frame(shot: Shot, surface: Surface, uv, radius, wetness=None):
