@@ -10,13 +10,14 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
-import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 import tomli_w
 import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .io.images import read_image
 
 BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
 
@@ -321,8 +322,11 @@ def parse_shot(data: dict[str, Any], source: str | Path = "<shot>") -> Shot:
         raise ShotError(f"{source}: {key}: {reason}") from None
 
 
-def load_shot(path: str | Path) -> Shot:
-    """Read, validate and resolve a shot file: paths become absolute, files must be readable."""
+def load_shot(path: str | Path, texture_required: bool = True) -> Shot:
+    """Read, validate and resolve a shot file: paths become absolute, files must be readable.
+
+    `texture_required=False` is for rendering a finished simulation, whose folder already holds
+    the surface maps: the texture file may since have gone."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -337,7 +341,7 @@ def load_shot(path: str | Path) -> Shot:
     shot = parse_shot(data, path)
     if "shot" not in data or "name" not in data.get("shot", {}):
         shot = shot.with_overrides("shot", name=_safe_name(path.stem))
-    return _resolve_files(shot, path)
+    return _resolve_files(shot, path, texture_required)
 
 
 def _safe_name(stem: str) -> str:
@@ -345,15 +349,13 @@ def _safe_name(stem: str) -> str:
     return cleaned or "shot"
 
 
-def _resolve_files(shot: Shot, path: Path) -> Shot:
+def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Shot:
     """Make file paths absolute (relative to the shot file) and check that they can be read."""
-    # Imported here: surface.py imports config for its types.
-    from .surface import read_image
-
     base = path.resolve().parent
     if shot.texture_path() is not None:
         tex = (base / shot.surface.texture).resolve()
-        _check_image(read_image, tex, path, "surface.texture")
+        if texture_required:
+            _check_image(read_image, tex, path, "surface.texture")
         shot = shot.with_overrides("surface", texture=str(tex))
     if shot.light.envmap:
         env = (base / shot.light.envmap).resolve()
@@ -370,29 +372,6 @@ def _check_image(reader: Any, image: Path, shot_path: Path, key: str) -> None:
     except Exception as exc:  # any decoder failure means the same thing to the user
         first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ShotError(f"{shot_path}: {key}: cannot read image {image}: {first_line}") from None
-
-
-def surface_frame(tilt_degrees: float) -> tuple[Vec3, Vec3, Vec3]:
-    """World directions (X, V, N') of +u, +v (up the slope) and the outward surface normal.
-
-    The surface is centred at the origin; u runs along world +x; tilt rotates it about x from
-    horizontal (normal +z) to a wall facing -y (normal -y), so a camera on -y sees a wall.
-    """
-    t = math.radians(tilt_degrees)
-    x_axis = (1.0, 0.0, 0.0)
-    v_axis = (0.0, math.cos(t), math.sin(t))
-    normal = (0.0, -math.sin(t), math.cos(t))
-    return x_axis, v_axis, normal
-
-
-def surface_point(surface: SurfaceSection, uv: Any) -> Any:
-    """World positions (n, 3), metres, of surface coordinates uv (n, 2) on the centred surface."""
-    import numpy as np
-
-    x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(surface.tilt))
-    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
-    w, h = surface.size
-    return ((uv[:, :1] - 0.5) * w) * x_axis + ((uv[:, 1:] - 0.5) * h) * v_axis
 
 
 def key_reference() -> str:

@@ -1,6 +1,7 @@
 """Previews without path tracing: the texture with trajectories and trail drawn over it (PNG),
 and the trail growing frame by frame (animated GIF). Seconds, so parameters can be tuned by eye,
-which the paper names as the only way to a satisfying result (Discussion).
+which the paper names as the only way to a satisfying result (Discussion). Reads only the
+simulation output, like the render.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ import numpy as np
 from PIL import Image, ImageDraw
 
 from .config import Shot
-from .frames import ShotPaths, atomic_path, read_droplets, read_trail, to_srgb8
-from .surface import load_texture
+from .io.images import atomic_path, to_srgb8
+from .io.simframes import ShotPaths, read_droplets, read_surface_maps, read_trail
 
 PREVIEW_LONG_SIDE = 768
 GIF_LONG_SIDE = 320
@@ -61,7 +62,7 @@ def load_tracks(paths: ShotPaths, frames: int) -> dict[int, list[tuple[float, fl
 def write_preview(shot: Shot, paths: ShotPaths) -> list[Path]:
     """Write preview.png and preview.gif in the shot's output folder; returns their paths."""
     frames = shot.shot.frames
-    albedo = load_texture(shot.surface)
+    albedo = read_surface_maps(paths).albedo
     size = _canvas_size(shot, PREVIEW_LONG_SIDE)
     image = _encode(trail_overlay(albedo, read_trail(paths.trail(frames)), size))
     draw = ImageDraw.Draw(image)

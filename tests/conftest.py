@@ -10,7 +10,7 @@ def render_variant() -> str:
     """The Mitsuba variant `--variant auto` picks here (llvm_ad_rgb when libLLVM works), set."""
     import mitsuba as mi
 
-    from pipeline.variants import choose_variant
+    from pipeline.render.variants import choose_variant
 
     variant = choose_variant("auto")
     mi.set_variant(variant)
@@ -32,12 +32,12 @@ def pytest_addoption(parser):
 def references(request) -> None:
     """Image tests need llvm_ad_rgb (their references were made with it); with --update-refs
     every reference is rendered anew first, on purpose only."""
-    from pipeline.variants import probe
+    from pipeline.render.variants import probe
 
     if not probe().llvm:
         pytest.skip("llvm_ad_rgb is not usable here (droplets doctor says why); image tests need it")
     if request.config.getoption("--update-refs"):
-        from pipeline.refcases import CASES, write_reference
+        from pipeline.testing.refcases import CASES, write_reference
 
         for case in CASES.values():
             write_reference(case)

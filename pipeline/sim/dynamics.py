@@ -22,10 +22,10 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .config import Shot, surface_frame, surface_point
-from .droplet import droplet_mass
+from ..config import Shot
+from ..geometry import droplet_mass, surface_frame, surface_point
 from .surface import Surface
-from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, stamp_points, trail_shape
+from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, trail_shape
 
 # OpenMP's threads wake fastest between the two short parallel kernels of a frame (measured
 # here: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first it finds.
@@ -328,13 +328,12 @@ class Simulation:
     Frame 1 is the initial state (t = 0); frame f shows t = (f - 1) / fps.
     """
 
-    def __init__(self, shot: Shot, surface: Surface, trail: bool = True):
+    def __init__(self, shot: Shot, surface: Surface):
         self.shot = shot
         self.surface = surface
         self.dynamics = Dynamics.from_shot(shot)
         self.state = initial_droplets(shot, np.random.default_rng(shot.shot.seed))
         self.frame = 1
-        self.trail_enabled = trail
         self.wetness = np.zeros(trail_shape(shot.surface.size, shot.trail.resolution), dtype=np.float32)
         self._normals = np.ascontiguousarray(surface.normals)
         # A droplet moves at most max_speed / fps per frame, so this many spacing-triggered
@@ -346,11 +345,10 @@ class Simulation:
         self._retired = self._nobody
         self._segments = np.empty((len(self.state.id), self._capacity, SEGMENT_FIELDS))
         self._counts = np.zeros(len(self.state.id), dtype=np.int64)
-        if trail:
-            s = self.state
-            # The wet spot under each droplet where it starts.
-            spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
-            self._stamp(spots, np.ones(len(s.id), dtype=np.int64))
+        s = self.state
+        # The wet spot under each droplet where it starts.
+        spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
+        self._stamp(spots, np.ones(len(s.id), dtype=np.int64))
 
     @property
     def time(self) -> float:
@@ -375,8 +373,7 @@ class Simulation:
             dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
             dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps, segments, counts,
         )
-        if self.trail_enabled:
-            self._stamp(segments, counts)
+        self._stamp(segments, counts)
         # Droplets that left this frame are reported once (alive = False), then dropped.
         if s.alive.all():
             self._retired = self._nobody
@@ -406,17 +403,3 @@ class Simulation:
             "mass": np.concatenate([s.mass, r.mass]),
             "alive": np.concatenate([s.alive, r.alive]),
         }
-
-
-def baseline_frame(sim: Simulation) -> int:
-    """One frame by the plain numpy path with point stamping (the benchmark's baseline)."""
-    s, dyn = sim.state, sim.dynamics
-    work = 0
-    w, h = sim.shot.surface.size
-    for _ in range(sim.shot.shot.substeps):
-        work += int(s.alive.sum())
-        reference_substep(s, dyn, sim._normals)
-        stamp_points(sim.wetness, s.x[s.alive], s.y[s.alive], w, h)
-    sim.state = s.select(s.alive)
-    sim.frame += 1
-    return work

@@ -1,7 +1,9 @@
-"""The render stage: simulation frames -> path-traced EXR frames (issue 3; model.md sections 5, 6).
+"""The render loop: a simulation folder -> path-traced EXR frames (model.md sections 5, 6, 7).
 
-One Mitsuba scene per process, built from the first frame to render and then updated in place
-frame by frame (`scene.FrameUpdater`), so after frame 1 nothing is compiled again. Each frame is
+Everything comes from the simulation output (`io.simframes`): surface maps, droplet tables and
+wetness maps, so a simulation folder alone is enough to render. One Mitsuba scene per process,
+built from the first frame to render and then updated in place frame by frame
+(`update.FrameUpdater`), so after frame 1 nothing is compiled again. Each frame is
 written atomically as `frames/<shot>.FFFF.exr`: half RGBA in linear Rec.709, optional AOVs
 (Z, N, albedo, droplet mask) and header attributes that say how it was made. Frames already on
 disk are skipped unless `overwrite`, so an interrupted batch resumes where it stopped.
@@ -19,10 +21,10 @@ from typing import Any
 import colour
 import numpy as np
 
-from . import __version__
-from .config import InputError, Shot
-from .frames import ShotPaths, read_droplets, read_exr, read_trail, to_srgb8, write_exr, write_png
-from .surface import Surface, build_surface
+from .. import __version__
+from ..config import Shot
+from ..io.images import read_exr, to_srgb8, write_exr, write_png
+from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_surface_maps, read_trail
 
 REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
 # Coverage samples per pixel side for the droplet mask (n x n primary rays per pixel).
@@ -32,28 +34,6 @@ MASK_SUBSAMPLES = 2
 def chromaticities() -> tuple[float, ...]:
     """Rec.709 primaries and D65 white point (rx, ry, gx, gy, bx, by, wx, wy), from colour-science."""
     return tuple(float(x) for x in np.concatenate([REC709.primaries.ravel(), REC709.whitepoint]))
-
-
-def parse_frames(text: str | None, total: int) -> list[int]:
-    """`--frames` as 1-based frame numbers: 'A-B', 'N' or 'A,B,C-D'; default all of the shot's."""
-    if text is None:
-        return list(range(1, total + 1))
-    frames: set[int] = set()
-    for part in text.split(","):
-        lo, sep, hi = part.strip().partition("-")
-        try:
-            a = int(lo)
-            b = int(hi) if sep else a
-        except ValueError:
-            raise InputError(
-                f"--frames: cannot read {text!r} (expected e.g. 1-48 or 3 or 1,5,9-12)"
-            ) from None
-        if a < 1 or b < a:
-            raise InputError(f"--frames: bad range {part.strip()!r} (frames start at 1, ranges ascend)")
-        if b > total:
-            raise InputError(f"--frames: frame {b} is past the shot's last frame {total}")
-        frames.update(range(a, b + 1))
-    return sorted(frames)
 
 
 # --- EXR frames ----------------------------------------------------------------------------
@@ -144,18 +124,20 @@ class ShotRenderer:
     """One loaded scene for a shot; `render_frame(f)` updates it to frame f and renders."""
 
     def __init__(
-        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: Surface | None = None
+        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: SurfaceMaps | None = None
     ):
         import mitsuba as mi
 
-        from .scene import FrameUpdater, frame_data, scene_dict
+        from .frame import frame_data
+        from .scene import scene_dict
+        from .update import FrameUpdater
 
         mi.set_variant(variant)
         self.mi = mi
         self.shot = shot
         self.sim = sim
         self.variant = variant
-        self.surface = surface if surface is not None else build_surface(shot.surface)
+        self.surface = surface if surface is not None else read_surface_maps(sim)
         self._frame_data = frame_data
         # The pool holds the most droplets any frame of this batch shows, so the scene's shape
         # (and with it the compiled kernels) stays the same for the whole batch.
@@ -274,77 +256,3 @@ def _remove_stale_partials(paths: ShotPaths) -> None:
     if paths.frames.is_dir():
         for tmp in paths.frames.glob(".*.partial"):
             tmp.unlink(missing_ok=True)
-
-
-# --- the command's input, checked before anything is written ---------------------------------
-
-
-def parse_resolution(text: str) -> tuple[int, int]:
-    width, sep, height = text.lower().partition("x")
-    try:
-        size = (int(width), int(height))
-    except ValueError:
-        size = (0, 0)
-    if not sep or min(size) < 1:
-        raise InputError(f"--resolution: cannot read {text!r} (expected WIDTHxHEIGHT, e.g. 640x360)")
-    return size
-
-
-def prepare_render(
-    shot_path: Path,
-    frames: str | None = None,
-    spp: int | None = None,
-    resolution: str | None = None,
-    variant: str | None = None,
-    out: Path | None = None,
-    sim: Path | None = None,
-    progress: Callable[[int, int], None] | None = None,
-) -> tuple[Shot, list[int], str, ShotPaths, ShotPaths]:
-    """Load and check everything `droplets render` needs, then make the simulation current.
-
-    Returns (shot, frames, variant, simulation paths, output paths). Every input error is an
-    InputError raised before anything is written; with `sim` the simulation is never run.
-    """
-    from pydantic import ValidationError
-
-    from .config import load_shot
-    from .stages import ensure_simulation, read_manifest, shot_paths
-    from .variants import choose_variant
-
-    shot = load_shot(shot_path)
-    render_overrides: dict[str, Any] = {}
-    if spp is not None:
-        render_overrides["spp"] = spp
-    if resolution is not None:
-        render_overrides["resolution"] = parse_resolution(resolution)
-    if variant is not None:
-        render_overrides["variant"] = variant
-    if variant is not None and variant not in ("auto", "cuda", "llvm", "scalar"):
-        raise InputError(f"--variant: unknown variant {variant!r} (choose one of auto, cuda, llvm, scalar)")
-    if render_overrides:
-        try:
-            shot = shot.with_overrides("render", **render_overrides)
-        except ValidationError as exc:
-            err = exc.errors()[0]
-            raise InputError(f"--{err['loc'][-1] if err['loc'] else 'render'}: {err['msg']}") from None
-    frame_list = parse_frames(frames, shot.shot.frames)
-    chosen = choose_variant(shot.render.variant)
-    paths = shot_paths(shot, out)
-    if sim is None:
-        ensure_simulation(shot, paths, max(frame_list), progress)
-        return shot, frame_list, chosen, paths, paths
-    sim_paths = ShotPaths(Path(sim))
-    if not sim_paths.root.is_dir():
-        raise InputError(f"--sim {sim}: no such directory")
-    if not sim_paths.sim.is_dir():
-        sim_paths = ShotPaths(sim_paths.root.parent) if sim_paths.root.name == "sim" else sim_paths
-    manifest = read_manifest(sim_paths)
-    if manifest is None:
-        raise InputError(f"--sim {sim}: no simulation output there (run `droplets simulate SHOT --out DIR`)")
-    if manifest.get("simulation_key") != shot.simulation_key():
-        raise InputError(f"--sim {sim}: simulated from other settings than {shot_path} (simulate it again)")
-    if manifest.get("frames", 0) < max(frame_list):
-        raise InputError(
-            f"--sim {sim}: has {manifest.get('frames', 0)} frames, frame {max(frame_list)} asked for"
-        )
-    return shot, frame_list, chosen, sim_paths, paths

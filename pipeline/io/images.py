@@ -1,8 +1,7 @@
-"""Reading and writing what passes between the stages: simulation frames and EXR images.
+"""Images and files, read and written in one place: EXR, 8/16-bit images, PNG previews, text.
 
-The layout of a shot's output folder (model.md section 7) is the contract between the
-simulation and the render stage; every write goes to a temporary name and is renamed, so a
-killed run never leaves a half-written file behind.
+Every write goes to a temporary name beside its target and is renamed over it, so a killed run
+never leaves a half-written file behind. A leaf module: numpy, OpenEXR, colour-science, imageio.
 """
 
 from __future__ import annotations
@@ -11,51 +10,12 @@ import json
 import os
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import colour
 import numpy as np
 import OpenEXR
-
-FRAME_DIGITS = 4
-DROPLET_FIELDS = ("id", "uv", "position", "velocity", "radius", "mass", "alive")
-
-
-@dataclass(frozen=True)
-class ShotPaths:
-    """Where a shot's files live below its output folder."""
-
-    root: Path
-
-    @property
-    def shot_file(self) -> Path:
-        return self.root / "shot.toml"
-
-    @property
-    def sim(self) -> Path:
-        return self.root / "sim"
-
-    @property
-    def normals(self) -> Path:
-        return self.sim / "normals.exr"
-
-    @property
-    def manifest(self) -> Path:
-        return self.sim / "manifest.json"
-
-    def droplets(self, frame: int) -> Path:
-        return self.sim / f"droplets.{frame:0{FRAME_DIGITS}d}.npz"
-
-    def trail(self, frame: int) -> Path:
-        return self.sim / f"trail.{frame:0{FRAME_DIGITS}d}.exr"
-
-    @property
-    def frames(self) -> Path:
-        return self.root / "frames"
-
-    def frame(self, name: str, frame: int, suffix: str = "exr") -> Path:
-        return self.frames / f"{name}.{frame:0{FRAME_DIGITS}d}.{suffix}"
 
 
 @contextmanager
@@ -119,23 +79,36 @@ def read_exr_rgb(path: Path) -> np.ndarray:
     raise ValueError(f"no RGB channels in {path} (found {sorted(channels)})")
 
 
-def write_trail(path: Path, wetness: np.ndarray) -> None:
-    """The wetness map (H, W) in [0, 1] as one float channel 'Y'."""
-    write_exr(path, {"Y": wetness.astype(np.float32)})
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as linear RGB float32 (H, W, 3).
 
+    8/16-bit images (PNG, JPEG, TIFF) are taken as sRGB-encoded and decoded; EXR files are taken
+    as linear already. Radiance .hdr has no reader among our dependencies: convert it to EXR.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".exr":
+        return read_exr_rgb(path)
+    import imageio.v3 as iio
 
-def read_trail(path: Path) -> np.ndarray:
-    channels, _ = read_exr(path)
-    return channels["Y"]
-
-
-def write_normals(path: Path, encoded: np.ndarray) -> None:
-    """The encoded tangent-space normal map (n + 1) / 2, float32 RGB, as the render reads it."""
-    write_exr(path, {"RGB": encoded.astype(np.float32)}, {"encoding": "(n_ts + 1) / 2, +x = +u, +y = +v"})
-
-
-def read_normals(path: Path) -> np.ndarray:
-    return read_exr_rgb(path)
+    if suffix == ".hdr":
+        raise ValueError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
+    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit.
+    data = np.asarray(iio.imread(path, plugin="pillow"))
+    if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
+        data = data[..., :-1]
+    if data.ndim == 2:
+        data = data[..., None]
+    if data.ndim != 3 or data.shape[2] not in (1, 3):
+        raise ValueError(f"unsupported image shape {data.shape}")
+    if data.shape[2] == 1:
+        data = np.repeat(data, 3, axis=2)
+    if np.issubdtype(data.dtype, np.integer):
+        encoded = data.astype(np.float64) / np.iinfo(data.dtype).max
+        linear = colour.cctf_decoding(encoded, function="sRGB")
+    else:  # float data in a non-HDR container: assume it is encoded like the 8-bit case
+        linear = colour.cctf_decoding(np.clip(data, 0, 1), function="sRGB")
+    return np.ascontiguousarray(linear, dtype=np.float32)
 
 
 # --- 8-bit previews ------------------------------------------------------------------------
@@ -143,8 +116,6 @@ def read_normals(path: Path) -> np.ndarray:
 
 def to_srgb8(rgb: np.ndarray) -> np.ndarray:
     """Linear Rec.709 -> 8-bit sRGB through colour-science's encoding (clipped, no tone curve)."""
-    import colour
-
     encoded = colour.cctf_encoding(np.clip(rgb.astype(np.float64), 0.0, 1.0), function="sRGB")
     return np.round(np.clip(encoded, 0, 1) * 255).astype(np.uint8)
 
@@ -156,20 +127,3 @@ def write_png(path: Path, rgb8: np.ndarray) -> None:
         iio.imwrite(tmp, rgb8, extension=".png")
 
 
-# --- droplet states --------------------------------------------------------------------------
-
-
-def write_droplets(path: Path, **arrays: np.ndarray) -> None:
-    """One frame of droplet states (model.md section 7): id, uv, position, velocity, radius, mass, alive."""
-    missing = set(DROPLET_FIELDS) - arrays.keys()
-    if missing:
-        raise ValueError(f"droplet frame lacks {sorted(missing)}")
-    with atomic_path(path) as tmp:
-        with open(tmp, "wb") as fh:
-            # np.savez stores fixed zip timestamps, so the same arrays give the same bytes.
-            np.savez(fh, **{k: arrays[k] for k in DROPLET_FIELDS})
-
-
-def read_droplets(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path) as data:
-        return {k: data[k] for k in DROPLET_FIELDS}

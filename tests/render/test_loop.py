@@ -20,9 +20,9 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import InputError
-from pipeline.frames import read_exr
+from pipeline.io.images import read_exr
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "scenes").glob("*.toml"))
 
 TINY = """
@@ -176,7 +176,7 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, args,
 
 
 def test_variant_choice_falls_back_and_says_why(monkeypatch, capsys):
-    from pipeline import variants
+    from pipeline.render import variants
 
     broken = variants.Probe(
         cuda=False, llvm=False, llvm_version="15.0.6", llvm_error="LLVM ERROR: Cannot select"
@@ -205,7 +205,8 @@ def test_doctor_reports_variants_llvm_gpu_threads_and_versions(capsys):
 def test_frame_ranges_and_preview_encoding():
     import colour
 
-    from pipeline.render import parse_frames, to_srgb8
+    from pipeline.cli import parse_frames
+    from pipeline.io.images import to_srgb8
 
     assert parse_frames(None, 4) == [1, 2, 3, 4]
     assert parse_frames("2-3,7", 8) == [2, 3, 7]
@@ -258,7 +259,7 @@ def test_scalar_variant_renders_with_aovs(tmp_path, render_variant):
 
 
 def test_an_envmap_shot_renders(tmp_path, render_variant):
-    from pipeline.frames import write_exr
+    from pipeline.io.images import write_exr
 
     # A lat-long sky: bright band at the top rows, dark below (linear RGB, float32).
     sky = np.zeros((16, 32, 3), np.float32)

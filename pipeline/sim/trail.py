@@ -85,17 +85,3 @@ def stamp_capsules(
                         # Branch-free (cheaper than testing first); max() keeps stamping order-independent.
                         cover = min(1.0, max(0.0, (a - math.sqrt(ex * ex + ey * ey)) * inv_texel + 0.5))
                         wetness[r, c] = max(wetness[r, c], cover)
-
-
-def stamp_points(wetness: np.ndarray, x: np.ndarray, y: np.ndarray, width: float, height: float) -> None:
-    """Point stamping: mark the one texel under each position fully wet (the bench's baseline)."""
-    rows, cols = wetness.shape
-    c = np.clip((x / width * cols).astype(np.int64), 0, cols - 1)
-    r = np.clip(((height - y) / height * rows).astype(np.int64), 0, rows - 1)
-    wetness[r, c] = 1.0
-
-
-def roughness_map(wetness: np.ndarray, dry_roughness: float, wet_roughness: float) -> np.ndarray:
-    """Roughness = lerp(dry, wet, W) (model.md section 6), float32 like the wetness."""
-    w = np.clip(wetness, 0.0, 1.0).astype(np.float32)
-    return (dry_roughness + (wet_roughness - dry_roughness) * w).astype(np.float32)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pipeline.imagecompare import DEFAULT_THRESHOLDS, compare, to_xyz, write_failure_artifacts
+from pipeline.testing.imagecompare import DEFAULT_THRESHOLDS, compare, to_xyz, write_failure_artifacts
 
 pytestmark = pytest.mark.image
 

@@ -13,11 +13,33 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .config import Shot
-from .simulate import Simulation, baseline_frame
-from .surface import build_surface
+from ..config import Shot
+from ..sim.dynamics import Simulation, reference_substep
+from ..sim.surface import build_surface
 
 BENCH_COUNTS = (100, 10_000, 100_000)
+
+
+def stamp_points(wetness: np.ndarray, x: np.ndarray, y: np.ndarray, width: float, height: float) -> None:
+    """Point stamping: mark the one texel under each position fully wet (the bench's baseline)."""
+    rows, cols = wetness.shape
+    c = np.clip((x / width * cols).astype(np.int64), 0, cols - 1)
+    r = np.clip(((height - y) / height * rows).astype(np.int64), 0, rows - 1)
+    wetness[r, c] = 1.0
+
+
+def baseline_frame(sim: Simulation) -> int:
+    """One frame by the plain numpy path with point stamping (the benchmark's baseline)."""
+    s, dyn = sim.state, sim.dynamics
+    work = 0
+    w, h = sim.shot.surface.size
+    for _ in range(sim.shot.shot.substeps):
+        work += int(s.alive.sum())
+        reference_substep(s, dyn, sim._normals)
+        stamp_points(sim.wetness, s.x[s.alive], s.y[s.alive], w, h)
+    sim.state = s.select(s.alive)
+    sim.frame += 1
+    return work
 
 
 def bench_shot(count: int) -> Shot:

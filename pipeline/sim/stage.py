@@ -7,29 +7,21 @@ incomplete and is simulated again; render-only changes (spp, camera, light) neve
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable
-from pathlib import Path
 
-from .config import Shot
-from .frames import ShotPaths, write_droplets, write_json, write_normals, write_text, write_trail
-from .simulate import Simulation
+from ..config import Shot
+from ..io.images import write_text
+from ..io.simframes import (
+    ShotPaths,
+    read_manifest,
+    write_droplets,
+    write_manifest,
+    write_surface_maps,
+    write_trail,
+)
+from .dynamics import Simulation
 from .surface import build_surface
-
-DEFAULT_OUTPUT_ROOT = Path("outputs")
-
-
-def shot_paths(shot: Shot, out: str | Path | None = None) -> ShotPaths:
-    """`--out DIR` when given, else outputs/<shot name>/."""
-    return ShotPaths(Path(out) if out is not None else DEFAULT_OUTPUT_ROOT / shot.shot.name)
-
-
-def read_manifest(paths: ShotPaths) -> dict | None:
-    try:
-        return json.loads(paths.manifest.read_text())
-    except (OSError, ValueError):
-        return None
 
 
 def simulation_is_current(shot: Shot, paths: ShotPaths, frames: int) -> bool:
@@ -55,7 +47,7 @@ def simulate_shot(
         paths.manifest.unlink()  # the folder is incomplete until the new manifest lands
     write_text(paths.shot_file, shot.to_toml())
     surface = build_surface(shot.surface)
-    write_normals(paths.normals, surface.normal_map)
+    write_surface_maps(paths, surface.maps())
     sim = Simulation(shot, surface)
     start = time.perf_counter()
     work = 0
@@ -77,7 +69,7 @@ def simulate_shot(
         "trail_shape": list(sim.wetness.shape),
     }
     # Timing varies run to run; keep it out of the manifest so the sim folder is byte-identical.
-    write_json(paths.manifest, {k: v for k, v in manifest.items() if k != "seconds"})
+    write_manifest(paths, {k: v for k, v in manifest.items() if k != "seconds"})
     return manifest
 
 

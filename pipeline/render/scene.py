@@ -1,9 +1,8 @@
 """Shot -> Mitsuba scene: the only module that knows Mitsuba plugin names (model.md sections 2, 5, 6).
 
 `scene_dict` is a pure function of the shot, the surface maps and one frame's droplets and
-wetness: a nested dict for `mi.load_dict`, testable without rendering. `FrameUpdater` then changes
-that one loaded scene frame by frame through `mi.traverse` / `params.update()` (sphere transforms,
-roughness and base-colour data), so nothing is reloaded or recompiled after frame 1.
+wetness (`frame.FrameData`): a nested dict for `mi.load_dict`, testable without rendering.
+`update.FrameUpdater` then changes that one loaded scene frame by frame.
 
 Geometry: the surface is Mitsuba's `rectangle` ([-1, 1]^2 in local xy, uv = (x + 1) / 2,
 (y + 1) / 2, shading frame s = dp_du, t = dp_dv). Its transform sends local x to world +u and
@@ -27,10 +26,10 @@ from typing import Any
 import mitsuba as mi
 import numpy as np
 
-from .config import Shot, surface_frame
-from .droplet import centre_depth, sphere_radius
-from .surface import Surface
-from .trail import roughness_map
+from ..config import Shot
+from ..geometry import surface_frame
+from ..io.simframes import SurfaceMaps
+from .frame import FrameData
 
 AIR_IOR = 1.000277
 DROP_PREFIX = "drop"
@@ -57,65 +56,6 @@ def to_mitsuba_rows(image: np.ndarray) -> np.ndarray:
 
 def _vec(a: Any) -> np.ndarray:
     return np.asarray(a, dtype=np.float64)
-
-
-# --- per-frame data, numpy only ------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FrameData:
-    """What one frame changes in the scene: droplet spheres and the trail-driven maps."""
-
-    centres: np.ndarray
-    """Sphere centres (n, 3), world metres, of the droplets on the surface this frame."""
-    radii: np.ndarray
-    """Sphere radii R (n,), metres."""
-    roughness: np.ndarray
-    """Roughness map (rows, cols), our row convention (row 0 = v = 1)."""
-    base_color: np.ndarray
-    """Linear base colour (rows, cols, 3) after wet darkening, our row convention."""
-
-
-def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Bilinear resample of a (rows, cols) map to `shape`, texel centres aligned (same uv)."""
-    if wetness.shape == shape:
-        return wetness
-    rows, cols = shape
-    fy, fx = wetness.shape[0] / rows, wetness.shape[1] / cols
-    if fy == fx and fy.is_integer():  # the usual case (1024 -> 512): a block mean, 10x faster
-        k = int(fy)
-        total = np.zeros(shape, np.float32)
-        for dy in range(k):
-            for dx in range(k):
-                total += wetness[dy::k, dx::k]
-        return total / (k * k)
-    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)
-    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)
-    r0 = fy.astype(np.int64)
-    c0 = fx.astype(np.int64)
-    r1 = np.minimum(r0 + 1, wetness.shape[0] - 1)
-    c1 = np.minimum(c0 + 1, wetness.shape[1] - 1)
-    ty = (fy - r0)[:, None]
-    tx = (fx - c0)[None, :]
-    top = wetness[r0][:, c0] * (1 - tx) + wetness[r0][:, c1] * tx
-    bottom = wetness[r1][:, c0] * (1 - tx) + wetness[r1][:, c1] * tx
-    return (top * (1 - ty) + bottom * ty).astype(np.float32)
-
-
-def frame_data(
-    shot: Shot, surface: Surface, droplets: dict[str, np.ndarray], wetness: np.ndarray
-) -> FrameData:
-    """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6)."""
-    alive = np.asarray(droplets["alive"], dtype=bool)
-    a = np.asarray(droplets["radius"], dtype=np.float64)[alive]
-    theta = shot.droplets.contact_angle
-    normal = _vec(surface_frame(shot.surface.tilt)[2])
-    position = np.asarray(droplets["position"], dtype=np.float64)[alive].reshape(-1, 3)
-    centres = position - centre_depth(a, theta)[:, None] * normal
-    rough = roughness_map(wetness, shot.trail.dry_roughness, shot.trail.wet_roughness)
-    wet_on_albedo = resample_to(np.clip(wetness, 0, 1).astype(np.float32), surface.albedo.shape[:2])
-    base = surface.albedo * (1.0 - shot.trail.wet_darkening * wet_on_albedo)[..., None]
-    return FrameData(centres=centres, radii=sphere_radius(a, theta), roughness=rough, base_color=base)
 
 
 # --- transforms ----------------------------------------------------------------------------------
@@ -207,7 +147,7 @@ def window_centre(shot: Shot, camera: CameraPlacement) -> np.ndarray:
 # --- the scene dictionary -----------------------------------------------------------------------
 
 
-def _matrix(m: np.ndarray) -> mi.ScalarTransform4f:
+def scalar_transform(m: np.ndarray) -> mi.ScalarTransform4f:
     return mi.ScalarTransform4f(m.tolist())
 
 
@@ -230,7 +170,7 @@ def _sensor(shot: Shot) -> dict[str, Any]:
         "type": "perspective",
         "fov": cam.fov,
         "fov_axis": "x",
-        "to_world": _matrix(look_at_matrix(place.origin, place.target, place.up)),
+        "to_world": scalar_transform(look_at_matrix(place.origin, place.target, place.up)),
         "near_clip": 1e-3,
         "far_clip": 1e3,
         "film": {
@@ -254,7 +194,7 @@ def _area_light(centre: np.ndarray, target: np.ndarray, size: tuple[float, float
     m = look_at_matrix(centre, target, up) @ np.diag([size[0] / 2, size[1] / 2, 1.0, 1.0])
     return {
         "type": "rectangle",
-        "to_world": _matrix(m),
+        "to_world": scalar_transform(m),
         "emitter": {"type": "area", "radiance": {"type": "rgb", "value": radiance}},
         # The back of the window is black: it should neither reflect nor hide the scene's light.
         "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}},
@@ -301,7 +241,7 @@ def _lights(shot: Shot) -> dict[str, Any]:
             "type": "envmap",
             "filename": str(light.envmap),
             "scale": light.radiance,
-            "to_world": _matrix(ENVMAP_Y_UP_TO_Z_UP),
+            "to_world": scalar_transform(ENVMAP_Y_UP_TO_Z_UP),
         }
     elif light.type == "sunsky":
         sky: dict[str, Any] = {
@@ -315,7 +255,7 @@ def _lights(shot: Shot) -> dict[str, Any]:
         else:
             year, month, day = light.date
             minutes = (light.hour % 1.0) * 60
-            sky["to_world"] = _matrix(_sky_rotation(light.facing, shot.surface.tilt))
+            sky["to_world"] = scalar_transform(_sky_rotation(light.facing, shot.surface.tilt))
             sky.update(
                 latitude=light.latitude,
                 longitude=light.longitude,
@@ -360,7 +300,7 @@ AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
 
 
 def scene_dict(
-    shot: Shot, surface: Surface, first: FrameData, pool_size: int, aovs: bool | None = None
+    shot: Shot, surface: SurfaceMaps, first: FrameData, pool_size: int, aovs: bool | None = None
 ) -> dict:
     """The whole scene for `mi.load_dict`, with a pool of `pool_size` droplets (spheres or one
     merged mesh, `droplet_geometry`): the first frame's droplets placed, the rest parked.
@@ -376,7 +316,7 @@ def scene_dict(
         "sensor": _sensor(shot),
         SURFACE_ID: {
             "type": "rectangle",
-            "to_world": _matrix(surface_matrix(shot)),
+            "to_world": scalar_transform(surface_matrix(shot)),
             "bsdf": {
                 "type": "normalmap",
                 "normalmap": _bitmap(surface.normal_map, raw=True),
@@ -406,7 +346,7 @@ def scene_dict(
         m = sphere_matrix(first.centres[i], first.radii[i]) if placed else sphere_matrix(parked, PARK_RADIUS)
         scene[drop_key(i)] = {
             "type": "sphere",
-            "to_world": _matrix(m),
+            "to_world": scalar_transform(m),
             "bsdf": {"type": "ref", "id": "water"},
         }
     return scene
@@ -468,47 +408,3 @@ def mesh_positions(frame: FrameData, pool_size: int, parked: np.ndarray) -> np.n
     n = len(frame.radii)
     centres[:n], radii[:n] = frame.centres, frame.radii
     return (centres[:, None, :] + radii[:, None, None] * unit[None]).astype(np.float32).ravel()
-
-
-# --- per-frame updates -------------------------------------------------------------------------
-
-ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
-BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
-
-
-class FrameUpdater:
-    """Moves the pool spheres and swaps the trail maps of a loaded scene, in place."""
-
-    def __init__(self, shot: Shot, scene: mi.Scene, pool_size: int):
-        self.shot = shot
-        self.params = mi.traverse(scene)
-        self.pool_size = pool_size
-        self.geometry = droplet_geometry(shot, pool_size)
-        self._park_centre = park_centre(shot)
-        self._parked = sphere_matrix(self._park_centre, PARK_RADIUS)
-        self._placed = pool_size  # force every sphere to be written on the first update
-        drops = f"{DROPS_MESH_ID}.vertex_positions" if self.geometry == "mesh" else f"{drop_key(0)}.to_world"
-        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, *((drops,) if pool_size else ())):
-            if key not in self.params:
-                raise KeyError(f"scene has no parameter {key!r}")
-
-    def update(self, frame: FrameData) -> None:
-        n = len(frame.radii)
-        if n > self.pool_size:
-            raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} spheres")
-        p = self.params
-        if self.geometry == "mesh" and self.pool_size:
-            # Moving vertices is data, not code: the BVH is rebuilt, no kernel recompiles.
-            p[f"{DROPS_MESH_ID}.vertex_positions"] = mi.Float(
-                mesh_positions(frame, self.pool_size, self._park_centre)
-            )
-        else:
-            for i in range(n):
-                p[f"{drop_key(i)}.to_world"] = _matrix(sphere_matrix(frame.centres[i], frame.radii[i]))
-            # Only spheres that were placed last frame need parking again.
-            for i in range(n, max(self._placed, n)):
-                p[f"{drop_key(i)}.to_world"] = _matrix(self._parked)
-        self._placed = n
-        p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
-        p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
-        p.update()

@@ -14,12 +14,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.imagecompare import Comparison, Thresholds, compare, write_failure_artifacts
-from pipeline.refcases import (
+from pipeline.testing.imagecompare import Comparison, Thresholds, compare, write_failure_artifacts
+from pipeline.testing.refcases import (
     CASES,
     MUTATIONS,
     OTHER_SEED,
-    REFERENCE_DIR,
     TEST_SEED,
     CaseScene,
     read_reference,
@@ -28,7 +27,7 @@ from pipeline.refcases import (
 
 pytestmark = pytest.mark.image
 
-ERROR_DIR = Path(__file__).resolve().parent / "error_output"
+ERROR_DIR = Path(__file__).resolve().parents[1] / "error_output"
 
 
 @cache
@@ -38,7 +37,7 @@ def scene(name: str) -> CaseScene:
 
 def check(
     name: str, case_scene: CaseScene, variant: str, seed: int, thresholds: Thresholds, label: str,
-    folder: Path = REFERENCE_DIR,
+    folder: Path | None = None,
 ):
     try:
         ref, var, _ = read_reference(name, folder)

@@ -17,6 +17,8 @@ import colour
 import numpy as np
 from scipy.special import erfc
 
+from ..io.images import to_srgb8, write_exr, write_png
+
 _SRGB = colour.RGB_COLOURSPACES["sRGB"]
 
 
@@ -129,8 +131,6 @@ def write_failure_artifacts(
     folder: Path, name: str, test_rgb: np.ndarray, ref_rgb: np.ndarray, result: Comparison, magnify: float = 8.0
 ) -> Path:
     """Test, reference, magnified |difference| and p-value map, as EXR and PNG, in `folder/name/`."""
-    from .frames import to_srgb8, write_exr, write_png
-
     out = folder / name
     out.mkdir(parents=True, exist_ok=True)
     diff = magnify * np.abs(test_rgb - ref_rgb)

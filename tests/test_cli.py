@@ -10,7 +10,8 @@ import pytest
 
 from pipeline.cli import main
 from pipeline.config import Shot, load_shot
-from pipeline.frames import DROPLET_FIELDS, read_droplets, read_exr, read_trail
+from pipeline.io.images import read_exr
+from pipeline.io.simframes import DROPLET_FIELDS, read_droplets, read_trail
 
 ROOT = Path(__file__).resolve().parents[1]
 SHIPPED = sorted((ROOT / "scenes").glob("*.toml"))
@@ -112,7 +113,7 @@ def test_simulate_writes_the_documented_layout(tmp_path):
     out = tmp_path / "out"
     assert main(["simulate", str(write(tmp_path, SMALL)), "--out", str(out)]) == 0
     files = sorted(p.relative_to(out).as_posix() for p in out.rglob("*"))
-    expected = ["shot.toml", "sim", "sim/manifest.json", "sim/normals.exr"]
+    expected = ["shot.toml", "sim", "sim/albedo.exr", "sim/manifest.json", "sim/normals.exr"]
     per_frame = (("droplets", "npz"), ("trail", "exr"))
     expected += [f"sim/{kind}.{f:04d}.{ext}" for f in range(1, 5) for kind, ext in per_frame]
     assert files == sorted(expected)
@@ -146,7 +147,7 @@ def test_two_runs_give_byte_identical_output(tmp_path):
     main(["simulate", str(shot), "--out", str(tmp_path / "a")])
     main(["simulate", str(shot), "--out", str(tmp_path / "b")])
     a, b = digest(tmp_path / "a"), digest(tmp_path / "b")
-    assert len(a) == 11 and a == b  # shot.toml, manifest, normals, 4 frames x (droplets, trail)
+    assert len(a) == 12 and a == b  # shot.toml, manifest, normals, albedo, 4 frames x (droplets, trail)
     other_seed = write(tmp_path, SMALL.replace("count = 8", "count = 200").replace("seed = 1", "seed = 2"), "s2.toml")
     main(["simulate", str(other_seed), "--out", str(tmp_path / "c")])
     assert digest(tmp_path / "c")["sim/droplets.0004.npz"] != a["sim/droplets.0004.npz"]

@@ -17,13 +17,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import Shot, load_shot, parse_shot, surface_frame, surface_point
-from .droplet import droplet_mass
+from ..config import Shot, load_shot, parse_shot
+from ..geometry import droplet_mass, surface_frame, surface_point
+from ..io.images import read_exr, write_exr
+from ..io.simframes import SurfaceMaps
+from ..sim.surface import build_surface
+from .checkout import checkout_root, reference_dir, scenes_dir
 from .imagecompare import DEFAULT_THRESHOLDS, Thresholds, to_xyz
-from .surface import Surface, build_surface
 
-REFERENCE_DIR = Path(__file__).resolve().parents[1] / "tests" / "references"
-SCENES_DIR = Path(__file__).resolve().parents[1] / "scenes"
 # References average this many samples per pixel, rendered in passes of REFERENCE_PASS_SPP
 # (one wavefront of 64x36x1024 lanes fits comfortably in memory). At about 20x the test's spp
 # the reference's own noise widens the test's z-scores by under 3 %.
@@ -40,7 +41,7 @@ class CaseScene:
     """Everything a case renders: the shot, its surface maps, one frame's droplets and wetness."""
 
     shot: Shot
-    surface: Surface
+    surface: SurfaceMaps
     droplets: dict[str, np.ndarray]
     wetness: np.ndarray
 
@@ -86,7 +87,7 @@ def place_droplets(shot: Shot, uv: list[tuple[float, float]], radius: list[float
 
 
 def dry(shot: Shot) -> np.ndarray:
-    from .trail import trail_shape
+    from ..sim.trail import trail_shape
 
     return np.zeros(trail_shape(shot.surface.size, shot.trail.resolution), dtype=np.float32)
 
@@ -94,7 +95,7 @@ def dry(shot: Shot) -> np.ndarray:
 def scene_of(shot: Shot, droplets: dict | None = None, wetness: np.ndarray | None = None) -> CaseScene:
     return CaseScene(
         shot=shot,
-        surface=build_surface(shot.surface),
+        surface=build_surface(shot.surface).maps(),
         droplets=droplets if droplets is not None else place_droplets(shot, [], []),
         wetness=wetness if wetness is not None else dry(shot),
     )
@@ -149,14 +150,14 @@ def trail_streaks() -> CaseScene:
 
 def shipped_frame() -> CaseScene:
     """Frame 24 of the shipped default shot: dozens of droplets and their trails."""
-    from .simulate import Simulation
+    from ..sim.dynamics import Simulation
 
-    shot = load_shot(SCENES_DIR / "default.toml").with_overrides("render", resolution=(48, 48))
+    shot = load_shot(scenes_dir() / "default.toml").with_overrides("render", resolution=(48, 48))
     surface = build_surface(shot.surface)
     sim = Simulation(shot, surface)
     for _ in range(23):
         sim.step_frame()
-    return CaseScene(shot=shot, surface=surface, droplets=sim.frame_arrays(), wetness=sim.wetness.copy())
+    return CaseScene(shot=shot, surface=surface.maps(), droplets=sim.frame_arrays(), wetness=sim.wetness.copy())
 
 
 def thinlens_defocus() -> CaseScene:
@@ -249,7 +250,8 @@ def render_case(
     """
     import mitsuba as mi
 
-    from .scene import frame_data, scene_dict
+    from ..render.frame import frame_data
+    from ..render.scene import scene_dict
 
     mi.set_variant(variant)
     first = frame_data(scene.shot, scene.surface, scene.droplets, scene.wetness)
@@ -283,13 +285,12 @@ def render_reference(case: Case, spp: int = REFERENCE_SPP) -> tuple[np.ndarray, 
     return np.asarray(mean_rgb), np.maximum(second - mean_xyz * mean_xyz, 0.0)
 
 
-def reference_paths(name: str, folder: Path = REFERENCE_DIR) -> tuple[Path, Path]:
+def reference_paths(name: str, folder: Path | None = None) -> tuple[Path, Path]:
+    folder = reference_dir() if folder is None else folder
     return folder / f"{name}_ref.exr", folder / f"{name}_var.exr"
 
 
-def write_reference(case: Case, folder: Path = REFERENCE_DIR, spp: int = REFERENCE_SPP) -> tuple[Path, Path]:
-    from .frames import write_exr
-
+def write_reference(case: Case, folder: Path | None = None, spp: int = REFERENCE_SPP) -> tuple[Path, Path]:
     mean, var = render_reference(case, spp)
     ref_path, var_path = reference_paths(case.name, folder)
     attrs = {"case": case.name, "spp": int(spp), "what": case.what}
@@ -300,10 +301,8 @@ def write_reference(case: Case, folder: Path = REFERENCE_DIR, spp: int = REFEREN
     return ref_path, var_path
 
 
-def read_reference(name: str, folder: Path = REFERENCE_DIR) -> tuple[np.ndarray, np.ndarray, int]:
+def read_reference(name: str, folder: Path | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """(mean RGB, variance XYZ, reference spp); FileNotFoundError when the case has none yet."""
-    from .frames import read_exr
-
     ref_path, var_path = reference_paths(name, folder)
     for path in (ref_path, var_path):
         if not path.is_file():
@@ -320,7 +319,7 @@ def bench_image_suite() -> int:
     import sys
     import time
 
-    root = REFERENCE_DIR.parents[1]
+    root = checkout_root()
     started = time.perf_counter()
     proc = subprocess.run([sys.executable, "-m", "pytest", "-m", "image", "-q", "-p", "no:cacheprovider"], cwd=root)
     seconds = time.perf_counter() - started

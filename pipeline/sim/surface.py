@@ -2,7 +2,8 @@
 
 The paper derives the bump map from the texture; so do we: the relative luminance of the
 sRGB-decoded texture, scaled to metres, is the height field, and its slopes give the normals
-that both steer the droplets and shade the render. numpy only; no Mitsuba here.
+that both steer the droplets and shade the render (the render reads them from `sim/normals.exr`).
+numpy only; no Mitsuba here.
 
 Image convention for every map (texture, normals, trail): row 0 is the top edge (v = 1),
 column 0 the left edge (u = 0); texel (r, c) is centred at u = (c + 0.5) / W, v = 1 - (r + 0.5) / H.
@@ -11,49 +12,16 @@ column 0 the left edge (u = 0); texel (r, c) is centred at u = (c + 0.5) / W, v 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 import colour
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from .config import SurfaceSection
+from ..config import BUILTIN_TEXTURES, SurfaceSection
+from ..io.images import read_image
+from ..io.simframes import SurfaceMaps
 
 _SRGB = colour.RGB_COLOURSPACES["sRGB"]
-
-
-def read_image(path: str | Path) -> np.ndarray:
-    """Read an image file as linear RGB float32 (H, W, 3).
-
-    8/16-bit images (PNG, JPEG, TIFF) are taken as sRGB-encoded and decoded; EXR files are taken
-    as linear already. Radiance .hdr has no reader among our dependencies: convert it to EXR.
-    """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".exr":
-        from .frames import read_exr_rgb
-
-        return read_exr_rgb(path)
-    import imageio.v3 as iio
-
-    if suffix == ".hdr":
-        raise ValueError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
-    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit.
-    data = np.asarray(iio.imread(path, plugin="pillow"))
-    if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
-        data = data[..., :-1]
-    if data.ndim == 2:
-        data = data[..., None]
-    if data.ndim != 3 or data.shape[2] not in (1, 3):
-        raise ValueError(f"unsupported image shape {data.shape}")
-    if data.shape[2] == 1:
-        data = np.repeat(data, 3, axis=2)
-    if np.issubdtype(data.dtype, np.integer):
-        encoded = data.astype(np.float64) / np.iinfo(data.dtype).max
-        linear = colour.cctf_decoding(encoded, function="sRGB")
-    else:  # float data in a non-HDR container: assume it is encoded like the 8-bit case
-        linear = colour.cctf_decoding(np.clip(data, 0, 1), function="sRGB")
-    return np.ascontiguousarray(linear, dtype=np.float32)
 
 
 def _builtin_texture(section: SurfaceSection) -> np.ndarray:
@@ -84,10 +52,9 @@ def _builtin_texture(section: SurfaceSection) -> np.ndarray:
 
 def load_texture(section: SurfaceSection) -> np.ndarray:
     """The surface's linear RGB albedo texture, float32 (H, W, 3)."""
-    path = Path(section.texture)
-    if section.texture in ("brick", "gravel", "grass", "flat", "sine"):
+    if section.texture in BUILTIN_TEXTURES:
         return _builtin_texture(section)
-    return read_image(path)
+    return read_image(section.texture)
 
 
 def relative_luminance(linear_rgb: np.ndarray) -> np.ndarray:
@@ -139,6 +106,10 @@ class Surface:
     """Encoded tangent-space normal map (n + 1) / 2, float32 (H, W, 3): what the render reads."""
     normals: np.ndarray
     """Decoded normals of `normal_map` (exactly what the render decodes), float64 (H, W, 3)."""
+
+    def maps(self) -> SurfaceMaps:
+        """The part the render needs, as the simulation output stores it."""
+        return SurfaceMaps(albedo=self.albedo, normal_map=self.normal_map)
 
 
 def build_surface(section: SurfaceSection) -> Surface:

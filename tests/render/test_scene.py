@@ -13,10 +13,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.config import Shot, parse_shot, surface_frame
-from pipeline.frames import ShotPaths, write_droplets, write_trail
-from pipeline.simulate import sample_normals_numpy
-from pipeline.surface import Surface, build_surface, decode_normals, encode_normals, tangent_normals
+from pipeline.config import Shot, parse_shot
+from pipeline.geometry import surface_frame
+from pipeline.io.simframes import ShotPaths, write_droplets, write_surface_maps, write_trail
+from pipeline.sim.dynamics import sample_normals_numpy
+from pipeline.sim.surface import Surface, build_surface, decode_normals, encode_normals, tangent_normals
 
 RES = (96, 54)
 
@@ -35,7 +36,7 @@ def small_shot(**sections) -> Shot:
 
 def droplet_table(uv: np.ndarray, radius: np.ndarray, shot: Shot, alive=None) -> dict[str, np.ndarray]:
     """A droplet frame (model.md section 7) at surface coordinates uv (n, 2)."""
-    from pipeline.refcases import place_droplets
+    from pipeline.testing.refcases import place_droplets
 
     table = place_droplets(shot, uv, np.ravel(radius))
     if alive is not None:
@@ -44,7 +45,7 @@ def droplet_table(uv: np.ndarray, radius: np.ndarray, shot: Shot, alive=None) ->
 
 
 def first_frame(shot: Shot, surface: Surface, uv, radius, wetness=None):
-    from pipeline.scene import frame_data
+    from pipeline.render.frame import frame_data
 
     wet = np.zeros((64, 64), np.float32) if wetness is None else wetness
     return frame_data(shot, surface, droplet_table(np.asarray(uv), np.asarray(radius), shot), wet)
@@ -59,8 +60,8 @@ def transform_point(matrix, p) -> np.ndarray:
 
 
 def test_scene_dict_plugins_sizes_and_transforms(render_variant):
-    from pipeline.droplet import centre_depth, sphere_radius
-    from pipeline.scene import PARK_RADIUS, drop_key, scene_dict
+    from pipeline.geometry import centre_depth, sphere_radius
+    from pipeline.render.scene import PARK_RADIUS, drop_key, scene_dict
 
     shot = small_shot(droplets={"contact_angle": 60.0})
     surface = build_surface(shot.surface)
@@ -109,7 +110,7 @@ def test_scene_dict_plugins_sizes_and_transforms(render_variant):
 
 
 def test_default_camera_frames_the_surface_and_thin_lens_when_asked(render_variant):
-    from pipeline.scene import camera_placement, scene_dict
+    from pipeline.render.scene import camera_placement, scene_dict
 
     for tilt in (90.0, 45.0, 0.0):
         shot = small_shot(surface={"tilt": tilt, "size": [0.4, 0.3]})
@@ -155,7 +156,7 @@ def test_default_camera_frames_the_surface_and_thin_lens_when_asked(render_varia
     ],
 )
 def test_lights_from_the_shot(render_variant, light, expect):
-    from pipeline.scene import scene_dict
+    from pipeline.render.scene import scene_dict
 
     shot = small_shot(light=light)
     surface = build_surface(shot.surface)
@@ -202,7 +203,7 @@ def shading_normal_error(shot: Shot, surface: Surface, reference: Surface) -> fl
     pixel's uv, over pixels well inside the surface."""
     import mitsuba as mi
 
-    from pipeline.scene import scene_dict
+    from pipeline.render.scene import scene_dict
 
     d = scene_dict(shot, surface, first_frame(shot, surface, [], []), 0)
     d["integrator"] = {"type": "aov", "aovs": "uv:uv,n:sh_normal"}
@@ -233,7 +234,7 @@ def test_render_sees_the_simulations_normals(render_variant, tilt):
 
 def write_sim(tmp: Path, shot: Shot, frames: list[dict], wetness: np.ndarray) -> ShotPaths:
     paths = ShotPaths(tmp)
-    paths.sim.mkdir(parents=True, exist_ok=True)
+    write_surface_maps(paths, build_surface(shot.surface).maps())
     for f, table in enumerate(frames, start=1):
         write_droplets(paths.droplets(f), **table)
         write_trail(paths.trail(f), wetness)
@@ -250,7 +251,7 @@ def in_memory_hit(kernel: dict) -> bool:
 def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path, geometry):
     import drjit as dr
 
-    from pipeline.render import ShotRenderer
+    from pipeline.render.loop import ShotRenderer
 
     if not render_variant.startswith(("llvm", "cuda")):
         pytest.skip("kernel history exists only in the JIT variants")
@@ -295,7 +296,7 @@ def render_single(
 ) -> np.ndarray:
     import mitsuba as mi
 
-    from pipeline.scene import scene_dict
+    from pipeline.render.scene import scene_dict
 
     first = first_frame(shot, surface, uv, radius, wetness)
     scene = mi.load_dict(scene_dict(shot, surface, first, len(first.radii)))
@@ -363,7 +364,7 @@ def test_the_trail_is_glossier(render_variant):
 def test_merged_mesh_pool_places_droplets_like_the_spheres(render_variant):
     import mitsuba as mi
 
-    from pipeline.scene import (
+    from pipeline.render.scene import (
         DROPS_MESH_ID,
         PARK_RADIUS,
         droplet_geometry,

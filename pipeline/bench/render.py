@@ -21,10 +21,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import load_shot, surface_frame, surface_point
-from .frames import ShotPaths
+from ..config import load_shot
+from ..geometry import centre_depth, sphere_radius, surface_frame, surface_point
+from ..io.simframes import ShotPaths
 
-DEFAULT_SHOT = Path(__file__).resolve().parents[1] / "scenes" / "default.toml"
 RESOLUTION = (320, 180)
 SPP = 16
 SPP_LEVELS = (4, 64)  # a preview and the shots' production sample count
@@ -56,8 +56,6 @@ def _random_droplets(
     shot, count: int, rng: np.random.Generator, scale: float = 1.0
 ) -> tuple[np.ndarray, np.ndarray]:
     """Sphere centres and radii of `count` droplets spread over the surface (shot's size range)."""
-    from .droplet import centre_depth, sphere_radius
-
     normal = np.asarray(surface_frame(shot.surface.tilt)[2])
     a = scale * rng.uniform(*shot.droplets.radius, count)
     uv = rng.uniform(0.05, 0.95, (count, 2))
@@ -73,7 +71,9 @@ def _scaling(
     `same_cover` shrinks them so they cover as much of the surface as DROPLET_COUNTS[0] do."""
     import mitsuba as mi
 
-    from .scene import FrameData, FrameUpdater, scene_dict
+    from ..render.frame import FrameData
+    from ..render.scene import scene_dict
+    from ..render.update import FrameUpdater
 
     rng = np.random.default_rng(1)
     frames = []
@@ -104,9 +104,9 @@ def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, flo
     """Seconds per frame of (pipeline, bare mi.render, rebuild every frame) and the pool size."""
     import mitsuba as mi
 
-    from .render import ShotRenderer, render_shot
-    from .scene import scene_dict
-    from .stages import ensure_simulation
+    from ..render.loop import ShotRenderer, render_shot
+    from ..render.scene import scene_dict
+    from ..sim.stage import ensure_simulation
 
     with tempfile.TemporaryDirectory() as tmp:
         paths = ShotPaths(Path(tmp))
@@ -143,8 +143,11 @@ def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, flo
         return t_pipe, t_bare, t_reload, renderer.pool_size, grow_pipe, grow_reload
 
 
-def bench_render(shot_path: Path = DEFAULT_SHOT, resolution=RESOLUTION, frames: int = FRAMES) -> None:
-    from .variants import choose_variant
+def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: int = FRAMES) -> None:
+    from ..render.variants import choose_variant
+    from ..testing.checkout import scenes_dir
+
+    shot_path = scenes_dir() / "default.toml" if shot_path is None else shot_path
 
     variant = choose_variant("auto")
     base_shot = load_shot(shot_path).with_overrides("render", resolution=tuple(resolution))
@@ -168,9 +171,9 @@ def bench_render(shot_path: Path = DEFAULT_SHOT, resolution=RESOLUTION, frames: 
         f"  (pipeline = read sim frame + update {pool} pool spheres and the trail maps + render + write EXR)"
     )
 
-    from .surface import build_surface
+    from ..sim.surface import build_surface
 
-    surface = build_surface(base_shot.surface)
+    surface = build_surface(base_shot.surface).maps()
     print(f"  droplet scaling at {SPP} spp (update + render per frame), spheres vs one merged mesh:")
     base: dict[str, float] = {}
     for geometry in ("spheres", "mesh"):

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from importlib import metadata
 
-from .config import InputError
+from ..config import InputError
 
 VARIANTS = {"cuda": "cuda_ad_rgb", "llvm": "llvm_ad_rgb", "scalar": "scalar_rgb"}
 CHOICES = ("auto", *VARIANTS)
@@ -156,7 +156,7 @@ def doctor_report() -> list[str]:
     import drjit as dr
     import mitsuba as mi
 
-    from . import __version__
+    from .. import __version__
 
     found = probe()
     lines = [f"droplets {__version__}, Python {sys.version.split()[0]}"]

@@ -11,16 +11,16 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.config import Shot, parse_shot, surface_frame
-from pipeline.droplet import droplet_mass
-from pipeline.simulate import (
+from pipeline.config import Shot, parse_shot
+from pipeline.geometry import droplet_mass, surface_frame
+from pipeline.sim.dynamics import (
     Simulation,
     gram_schmidt,
     gram_schmidt_direction,
     reference_substep,
     sample_normals_numpy,
 )
-from pipeline.surface import build_surface
+from pipeline.sim.surface import build_surface
 
 G = 9.81
 
