@@ -350,3 +350,6 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("droplets: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `droplets keys | head`: the reader left, nothing is wrong
+        sys.stderr.close()
+        return 0

@@ -108,6 +108,7 @@ def test_render_writes_frames_with_channels_and_header_then_resumes(tmp_path, ca
     assert after[names[1]] != before[names[1]] and after[names[0]] == before[names[0]]
 
 
+@pytest.mark.slow
 def test_a_killed_render_leaves_no_partial_frame_and_resumes(tmp_path, render_variant):
     shot = write_shot(tmp_path)
     out = tmp_path / "out"
@@ -148,6 +149,33 @@ def test_render_from_a_given_simulation_folder(tmp_path, capsys, render_variant)
         main(["render", str(shot), "--sim", str(sim), "--out", str(out), "--frames", "4", *RENDER_TINY]) == 0
     )
     assert (out / "frames" / "tiny.0004.exr").is_file() and not (out / "sim").exists()
+
+
+@pytest.mark.slow
+def test_a_simulation_folder_alone_renders_after_its_texture_is_deleted(tmp_path, render_variant):
+    """The render reads normals, albedo, droplets and trail from sim/, never the shot's texture:
+    frames from the folder match frames rendered while the texture still existed."""
+    import imageio.v3 as iio
+
+    from pipeline.io.images import to_srgb8
+
+    texture = tmp_path / "wall.png"
+    rng = np.random.default_rng(3)
+    iio.imwrite(texture, to_srgb8(rng.uniform(0.2, 0.8, (48, 48, 3))))
+    shot = write_shot(tmp_path, TINY.replace('texture = "brick"', 'texture = "wall.png"'))
+    sim = tmp_path / "sim_of_wall"
+    args = ["--frames", "3", "--resolution", "32x18", "--spp", "2"]
+    assert main(["render", str(shot), "--out", str(sim), *args]) == 0
+    before, _ = read_exr(sim / "frames" / "tiny.0003.exr")
+    texture.unlink()
+    shot.unlink()
+    assert main(["render", str(sim), "--out", str(tmp_path / "again"), *args]) == 0
+    after, _ = read_exr(tmp_path / "again" / "frames" / "tiny.0003.exr")
+    # Same scene, same seed: equal up to the order in which threads add samples into the film
+    # (a few half-float steps); a surface rebuilt any other way would differ everywhere.
+    np.testing.assert_allclose(after["RGBA"].astype(float), before["RGBA"].astype(float), rtol=1e-2, atol=1e-3)
+    # Without --out the frames go into the folder itself (here: already there, so skipped).
+    assert main(["render", str(sim), *args]) == 0
 
 
 BAD_INPUT = [
@@ -217,6 +245,7 @@ def test_frame_ranges_and_preview_encoding():
     assert to_srgb8(np.array([[[0.5, 2.0, -1.0]]])).tolist() == [[[188, 255, 0]]]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("shot", SHIPPED, ids=[p.stem for p in SHIPPED])
 def test_every_shipped_shot_renders(tmp_path, shot, render_variant):
     out = tmp_path / "out"
@@ -285,3 +314,30 @@ def test_same_shot_and_seed_render_the_same_bytes(tmp_path, render_variant):
     assert list(digests[0]) == ["tiny.0002.exr", "tiny.0003.exr"]
     assert digests[0] == digests[1]
     assert digests[0]["tiny.0002.exr"] != digests[0]["tiny.0003.exr"]  # seed = frame, droplets moved
+
+
+@pytest.mark.slow
+def test_a_plain_install_renders_a_shipped_shot_from_another_folder(tmp_path):
+    """`pip install .` (not editable): nothing may find files next to the package's source."""
+    site = tmp_path / "site"
+    proc = subprocess.run(
+        [sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(site), str(ROOT)],
+        capture_output=True, text=True,
+    )
+    if proc.returncode != 0:
+        pytest.skip(f"pip could not build the package here: {proc.stderr.strip().splitlines()[-1:]}")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    code = (
+        "import pipeline, sys\n"
+        f"assert pipeline.__file__.startswith({str(site)!r}), pipeline.__file__\n"
+        "from pipeline.cli import main\n"
+        f"sys.exit(main(['render', {str(ROOT / 'scenes' / 'sine.toml')!r}, '--frames', '2', "
+        "'--resolution', '32x18', '--spp', '2']))\n"
+    )
+    run = subprocess.run(
+        [sys.executable, "-c", code], cwd=elsewhere, env={**os.environ, "PYTHONPATH": str(site)},
+        capture_output=True, text=True,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert (elsewhere / "outputs" / "sine" / "frames" / "sine.0002.exr").is_file()

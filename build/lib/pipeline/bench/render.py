@@ -1,0 +1,193 @@
+"""`droplets bench render`: what the render stage costs, measured in one run on one scene (issue 3).
+
+1. Seconds per frame of the pipeline (read the simulation frame, update the scene in place,
+   render, write the EXR) against a bare loop of `mi.render` on the already-built scene: the
+   pipeline's overhead (target <= 1.05).
+2. The same frames with the scene rebuilt by `mi.load_dict` every frame (target: the pipeline at
+   least 2x faster).
+3. Seconds per frame for 10 .. 10000 droplets at a fixed spp, as pool spheres (what the pipeline
+   uses up to scene.MESH_ABOVE droplets) and as one merged triangle mesh of low-poly spheres
+   (used above that; its BVH is rebuilt every frame).
+All figures are ratios of times measured here, in this process, on the same machine.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..config import load_shot
+from ..geometry import centre_depth, sphere_radius, surface_frame, surface_point
+from ..io.simframes import ShotPaths
+
+RESOLUTION = (320, 180)
+SPP = 16
+SPP_LEVELS = (4, 64)  # a preview and the shots' production sample count
+FRAMES = 6
+DROPLET_COUNTS = tuple(
+    int(c) for c in __import__("os").environ.get("BENCH_COUNTS", "10,100,1000,10000").split(",")
+)
+
+
+def _rss_mb() -> float:
+    """Resident memory of this process in MB (Linux; 0 elsewhere)."""
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError):
+        return 0.0
+
+
+def _timed(fn, repeats: int) -> float:
+    """Mean seconds of fn() over `repeats` calls, after one warm-up call (compiles, caches)."""
+    fn()
+    start = time.perf_counter()
+    for _ in range(repeats):
+        fn()
+    return (time.perf_counter() - start) / repeats
+
+
+def _random_droplets(
+    shot, count: int, rng: np.random.Generator, scale: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sphere centres and radii of `count` droplets spread over the surface (shot's size range)."""
+    normal = np.asarray(surface_frame(shot.surface.tilt)[2])
+    a = scale * rng.uniform(*shot.droplets.radius, count)
+    uv = rng.uniform(0.05, 0.95, (count, 2))
+    pos = surface_point(shot.surface, uv)
+    theta = shot.droplets.contact_angle
+    return pos - centre_depth(a, theta)[:, None] * normal, sphere_radius(a, theta)
+
+
+def _scaling(
+    shot, surface, count: int, geometry: str, spp: int, same_cover: bool = False
+) -> tuple[float, float]:
+    """(seconds per frame: update + render, seconds to build the scene) for `count` droplets;
+    `same_cover` shrinks them so they cover as much of the surface as DROPLET_COUNTS[0] do."""
+    import mitsuba as mi
+
+    from ..render.frame import FrameData
+    from ..render.scene import scene_dict
+    from ..render.update import FrameUpdater
+
+    rng = np.random.default_rng(1)
+    frames = []
+    for _ in range(3):
+        centres, radii = _random_droplets(shot, count, rng)
+        if same_cover:  # keep the covered area (and so the light paths through water) fixed
+            centres, radii = _random_droplets(shot, count, rng, math.sqrt(DROPLET_COUNTS[0] / count))
+        frames.append(FrameData(centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo))
+    start = time.perf_counter()
+    shot = shot.with_overrides("render", droplet_geometry=geometry)
+    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count))
+    updater = FrameUpdater(shot, scene, count)
+
+    def update(i: int) -> None:
+        updater.update(frames[i % 3])
+
+    build = time.perf_counter() - start
+    counter = iter(range(10**9))
+
+    def frame() -> None:
+        update(next(counter))
+        np.array(mi.render(scene, spp=spp, seed=1))
+
+    return _timed(frame, 2), build
+
+
+def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, float, int]:
+    """Seconds per frame of (pipeline, bare mi.render, rebuild every frame) and the pool size."""
+    import mitsuba as mi
+
+    from ..render.loop import ShotRenderer, render_shot
+    from ..render.scene import scene_dict
+    from ..sim.stage import ensure_simulation
+
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = ShotPaths(Path(tmp))
+        ensure_simulation(shot, paths, frames + 1)
+        frame_list = list(range(2, frames + 2))
+        renderer = ShotRenderer(shot, paths, frame_list, variant)
+        it = iter(frame_list * 10)
+
+        def pipeline_batch() -> None:
+            # render_shot's own loop (read ahead, update, render, write behind) over the frames.
+            render_shot(shot, paths, frame_list, variant, overwrite=True, renderer=renderer)
+
+        def bare_frame() -> None:
+            np.array(mi.render(renderer.scene, spp=spp, seed=1))
+
+        def reload_frame() -> None:
+            f = next(it)
+            scene = mi.load_dict(
+                scene_dict(shot, renderer.surface, renderer.frame_data(f), renderer.pool_size)
+            )
+            np.array(mi.render(scene, spp=spp, seed=f))
+
+        # Interleaved, twice, so drift in the machine's load affects all three alike.
+        t_pipe = t_bare = t_reload = 0.0
+        grow_pipe = grow_reload = 0.0
+        for _ in range(2):
+            before = _rss_mb()
+            t_pipe += _timed(pipeline_batch, 1) / frames / 2
+            grow_pipe += (_rss_mb() - before) / (2 * frames) / 2
+            t_bare += _timed(bare_frame, frames) / 2
+            before = _rss_mb()
+            t_reload += _timed(reload_frame, frames) / 2
+            grow_reload += (_rss_mb() - before) / (frames + 1) / 2
+        return t_pipe, t_bare, t_reload, renderer.pool_size, grow_pipe, grow_reload
+
+
+def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: int = FRAMES) -> None:
+    from ..render.variants import choose_variant
+    from ..testing.checkout import scenes_dir
+
+    shot_path = scenes_dir() / "default.toml" if shot_path is None else shot_path
+
+    variant = choose_variant("auto")
+    base_shot = load_shot(shot_path).with_overrides("render", resolution=tuple(resolution))
+    print(
+        f"bench render: {base_shot.shot.name}, {resolution[0]}x{resolution[1]}, {variant}, "
+        f"{frames} frames per loop"
+    )
+    print(
+        "  spp   pipeline  bare render  rebuild/frame   pipeline/bare (<= 1.05)   rebuild/pipeline (>= 2)"
+        "   memory growth MB/frame (pipeline, rebuild)"
+    )
+    for spp in SPP_LEVELS:
+        shot = base_shot.with_overrides("render", spp=spp)
+        t_pipe, t_bare, t_reload, pool, grow_pipe, grow_reload = _loops(shot, variant, spp, frames)
+        print(
+            f"  {spp:3d}   {t_pipe:7.3f} s  {t_bare:8.3f} s  {t_reload:10.3f} s   "
+            f"{t_pipe / t_bare:14.3f}           {t_reload / t_pipe:12.2f}x"
+            f"              {grow_pipe:+.1f}, {grow_reload:+.1f}"
+        )
+    print(
+        f"  (pipeline = read sim frame + update {pool} pool spheres and the trail maps + render + write EXR)"
+    )
+
+    from ..sim.surface import build_surface
+
+    surface = build_surface(base_shot.surface).maps()
+    print(f"  droplet scaling at {SPP} spp (update + render per frame), spheres vs one merged mesh:")
+    base: dict[str, float] = {}
+    for geometry in ("spheres", "mesh"):
+        for count in DROPLET_COUNTS:
+            per_frame, build = _scaling(base_shot, surface, count, geometry, SPP)
+            base.setdefault(geometry, per_frame)
+            print(
+                f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame "
+                f"({per_frame / base[geometry]:.2f}x of {DROPLET_COUNTS[0]}; scene build {build:.2f} s)"
+            )
+    print("  target: 10000 droplets no more than 2x the time of 10")
+    print("  the same at constant coverage (radii scaled so all counts cover what 10 droplets do):")
+    for geometry in ("spheres", "mesh"):
+        for count in DROPLET_COUNTS[1:]:
+            per_frame, _ = _scaling(base_shot, surface, count, geometry, SPP, same_cover=True)
+            ratio = per_frame / base[geometry]
+            print(f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame ({ratio:.2f}x of 10)")

@@ -1,0 +1,82 @@
+"""`droplets bench sim`: simulation throughput in droplet-substeps per second, trail on.
+
+Each size runs the shipped fast path (numba, capsule stamping) and, in the same run, the plain
+vectorised numpy step with point stamping, so the printed ratio is measured, not remembered.
+Figures, never assertions: these machines are noisy.
+"""
+
+from __future__ import annotations
+
+import resource
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from ..config import Shot
+from ..sim.dynamics import Simulation, reference_substep
+from ..sim.surface import build_surface
+
+BENCH_COUNTS = (100, 10_000, 100_000)
+
+
+def stamp_points(wetness: np.ndarray, x: np.ndarray, y: np.ndarray, width: float, height: float) -> None:
+    """Point stamping: mark the one texel under each position fully wet (the bench's baseline)."""
+    rows, cols = wetness.shape
+    c = np.clip((x / width * cols).astype(np.int64), 0, cols - 1)
+    r = np.clip(((height - y) / height * rows).astype(np.int64), 0, rows - 1)
+    wetness[r, c] = 1.0
+
+
+def baseline_frame(sim: Simulation) -> int:
+    """One frame by the plain numpy path with point stamping (the benchmark's baseline)."""
+    s, dyn = sim.state, sim.dynamics
+    work = 0
+    w, h = sim.shot.surface.size
+    for _ in range(sim.shot.shot.substeps):
+        work += int(s.alive.sum())
+        reference_substep(s, dyn, sim._normals)
+        stamp_points(sim.wetness, s.x[s.alive], s.y[s.alive], w, h)
+    sim.state = s.select(s.alive)
+    sim.frame += 1
+    return work
+
+
+def bench_shot(count: int) -> Shot:
+    """A tall brick wall where every droplet keeps moving for the whole measurement."""
+    return Shot().with_overrides("droplets", count=count, region=((0.0, 1.0), (0.6, 1.0))).with_overrides(
+        "surface", size=(1.0, 2.0)
+    ).with_overrides("physics", affinity=0.0)
+
+
+def measure(sim: Simulation, step: Callable[[Simulation], int], budget_s: float) -> float:
+    """Droplet-substeps per second of `step`, frame after frame for about `budget_s`: the median
+    of the per-frame rates, so a burst of load from elsewhere on the machine does not skew it."""
+    step(sim)  # warm-up: JIT compilation and first-touch allocations are not throughput
+    rates = []
+    start = time.perf_counter()
+    while time.perf_counter() - start < budget_s and sim.frame < 200:
+        t0 = time.perf_counter()
+        work = step(sim)
+        rates.append(work / (time.perf_counter() - t0))
+    return float(np.median(rates))
+
+
+def peak_rss_mib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def bench_sim(counts: tuple[int, ...] = BENCH_COUNTS, budget_s: float = 2.0) -> list[dict]:
+    surface = build_surface(bench_shot(1).surface)
+    rows = []
+    print("droplets bench sim: brick wall 1 x 2 m, 10 substeps/frame, trail 1024 texels, all droplets moving")
+    print(f"{'droplets':>9} {'fast (substeps/s)':>18} {'baseline numpy+point':>21} {'ratio':>6} {'peak RSS':>9}")
+    for count in counts:
+        shot = bench_shot(count)
+        fast = measure(Simulation(shot, surface), lambda s: s.step_frame(), budget_s)
+        base = measure(Simulation(shot, surface), baseline_frame, budget_s)
+        row = {"droplets": count, "fast": fast, "baseline": base, "ratio": fast / base, "rss": peak_rss_mib()}
+        rows.append(row)
+        print(f"{count:>9} {fast:>18.3g} {base:>21.3g} {fast / base:>5.1f}x {row['rss']:>6.0f} MiB")
+    print("fast: numba, capsules stamped anti-aliased; baseline: vectorised numpy step, one texel per droplet")
+    return rows

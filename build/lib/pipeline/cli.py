@@ -1,0 +1,352 @@
+"""The `droplets` command: parses arguments and calls the library, nothing more."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .config import InputError, Shot, load_shot
+from .io.simframes import ShotPaths, read_manifest, shot_paths
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _progress_bar(desc: str) -> Callable[[int, int], None]:
+    """A (done, total) callback drawing a tqdm bar on stderr: frames, seconds per frame (always
+    s/frame, however fast), elapsed and time left."""
+    from tqdm import tqdm
+
+    state: dict[str, Any] = {}
+
+    def update(done: int, total: int) -> None:
+        if "bar" not in state:
+            state["bar"] = tqdm(
+                total=total,
+                desc=desc,
+                unit="frame",
+                file=sys.stderr,
+                leave=True,
+                bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} frames [{elapsed}<{remaining}{postfix}]",
+            )
+            state["start"] = time.perf_counter()
+        bar = state["bar"]
+        if done > bar.n:
+            bar.set_postfix_str(f"{(time.perf_counter() - state['start']) / done:.2f} s/frame", refresh=False)
+        bar.update(done - bar.n)
+        if done >= total:
+            bar.close()
+
+    return update
+
+
+# --- option values ----------------------------------------------------------------------------
+
+
+def parse_frames(text: str | None, total: int) -> list[int]:
+    """`--frames` as 1-based frame numbers: 'A-B', 'N' or 'A,B,C-D'; default all of the shot's."""
+    if text is None:
+        return list(range(1, total + 1))
+    frames: set[int] = set()
+    for part in text.split(","):
+        lo, sep, hi = part.strip().partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise InputError(
+                f"--frames: cannot read {text!r} (expected e.g. 1-48 or 3 or 1,5,9-12)"
+            ) from None
+        if a < 1 or b < a:
+            raise InputError(f"--frames: bad range {part.strip()!r} (frames start at 1, ranges ascend)")
+        if b > total:
+            raise InputError(f"--frames: frame {b} is past the shot's last frame {total}")
+        frames.update(range(a, b + 1))
+    return sorted(frames)
+
+
+def parse_resolution(text: str) -> tuple[int, int]:
+    width, sep, height = text.lower().partition("x")
+    try:
+        size = (int(width), int(height))
+    except ValueError:
+        size = (0, 0)
+    if not sep or min(size) < 1:
+        raise InputError(f"--resolution: cannot read {text!r} (expected WIDTHxHEIGHT, e.g. 640x360)")
+    return size
+
+
+# --- commands -------------------------------------------------------------------------------
+
+
+def cmd_check(args: argparse.Namespace) -> int:
+    shot = load_shot(args.shot)
+    print(f"# {args.shot}: valid. The resolved shot, every default filled in:")
+    print(shot.to_toml(), end="")
+    return 0
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    from .config import key_reference
+
+    print(key_reference(), end="")
+    return 0
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from .sim.stage import simulate_shot
+
+    shot = load_shot(args.shot)
+    paths = shot_paths(shot.shot.name, args.out)
+    manifest = simulate_shot(shot, paths, args.frames, _progress_bar(f"simulate {shot.shot.name}"))
+    rate = manifest["droplet_substeps"] / max(manifest["seconds"], 1e-9)
+    print(
+        f"{manifest['frames']} frames of {shot.shot.name} in {paths.sim} "
+        f"({manifest['seconds']:.2f} s, {rate:.3g} droplet-substeps/s)"
+    )
+    return 0
+
+
+def cmd_preview(args: argparse.Namespace) -> int:
+    from .preview import write_preview
+    from .sim.stage import ensure_simulation
+
+    shot = load_shot(args.shot)
+    paths = shot_paths(shot.shot.name, args.out)
+    ensure_simulation(shot, paths, shot.shot.frames, _progress_bar(f"simulate {shot.shot.name}"))
+    for written in write_preview(shot, paths):
+        print(written)
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    if args.what == "sim":
+        from .bench.sim import bench_sim
+
+        bench_sim()
+    if args.what == "render":
+        from .bench.render import bench_render
+
+        bench_render()
+    if args.what == "tests":
+        from .testing.refcases import bench_image_suite
+
+        return bench_image_suite()
+    return 0
+
+
+# --- image-comparison references (issue 4) --------------------------------------------------
+
+
+def cmd_refs(args: argparse.Namespace) -> int:
+    from .testing.checkout import reference_dir
+    from .testing.refcases import CASES, REFERENCE_SPP, reference_paths, write_reference
+
+    folder = args.dir or reference_dir()
+    spp = args.spp or REFERENCE_SPP
+    unknown = [name for name in args.cases if name not in CASES]
+    if unknown:
+        raise InputError(f"refs: unknown case {unknown[0]!r} (cases: {', '.join(CASES)})")
+    names = args.cases or list(CASES)
+    if not args.update:
+        for name in names:
+            ref, var = reference_paths(name, folder)
+            state = "ok" if ref.is_file() and var.is_file() else "MISSING"
+            print(f"{name:16} {state:8} {CASES[name].what}")
+        return 0
+    for name in names:
+        started = time.perf_counter()
+        ref, var = write_reference(CASES[name], folder, spp)
+        print(f"{name}: {ref.name}, {var.name} ({spp} spp, {time.perf_counter() - started:.1f} s)")
+    return 0
+
+
+# --- render stage commands (issue 3) --------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RenderJob:
+    """What `droplets render` was asked for, checked before anything is written."""
+
+    shot: Shot
+    frames: list[int]
+    variant: str
+    """The Mitsuba variant chosen (e.g. llvm_ad_rgb)."""
+    sim: ShotPaths
+    """Where the simulation output is read from."""
+    out: ShotPaths
+    """Where the frames go."""
+
+
+def _render_overrides(shot: Shot, args: argparse.Namespace) -> Shot:
+    from pydantic import ValidationError
+
+    overrides: dict[str, Any] = {}
+    if args.spp is not None:
+        overrides["spp"] = args.spp
+    if args.resolution is not None:
+        overrides["resolution"] = parse_resolution(args.resolution)
+    if args.variant is not None:
+        if args.variant not in ("auto", "cuda", "llvm", "scalar"):
+            raise InputError(f"--variant: unknown variant {args.variant!r} (choose one of auto, cuda, llvm, scalar)")
+        overrides["variant"] = args.variant
+    if not overrides:
+        return shot
+    try:
+        return shot.with_overrides("render", **overrides)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        key = str(err["loc"][0]) if err["loc"] else "render"
+        raise InputError(f"--{key}: {err['msg']}") from None
+
+
+def _simulation_folder(folder: Path, label: str) -> ShotPaths:
+    """A folder holding a simulation: the shot's output folder or its sim/ folder itself.
+    `label` names it in errors (the option, or the folder)."""
+    if not folder.is_dir():
+        raise InputError(f"{label}: no such directory")
+    paths = ShotPaths(folder.parent) if folder.name == "sim" and not (folder / "sim").is_dir() else ShotPaths(folder)
+    if read_manifest(paths) is None:
+        raise InputError(f"{label}: no simulation output there (run `droplets simulate SHOT --out DIR`)")
+    return paths
+
+
+def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None] | None = None) -> RenderJob:
+    """Load and check everything `droplets render` needs, then make the simulation current.
+
+    SHOT is a shot file, or an output folder holding a simulation (its `shot.toml` and `sim/`),
+    which is rendered as it is, never simulated: the folder alone is enough, even where the
+    shot's texture file is gone. With `--sim DIR` the shot file's simulation in DIR is rendered.
+    """
+    from .render.variants import choose_variant
+    from .sim.stage import ensure_simulation
+
+    given: Path = args.shot
+    if given.is_dir():
+        sim = _simulation_folder(given, str(given))
+        shot = _render_overrides(load_shot(sim.shot_file, texture_required=False), args)
+        out = ShotPaths(Path(args.out)) if args.out is not None else sim
+    else:
+        shot = _render_overrides(load_shot(given), args)
+        out = shot_paths(shot.shot.name, args.out)
+        sim = _simulation_folder(args.sim, f"--sim {args.sim}") if args.sim is not None else out
+    frames = parse_frames(args.frames, shot.shot.frames)
+    variant = choose_variant(shot.render.variant)
+    if not given.is_dir() and args.sim is None:
+        ensure_simulation(shot, sim, max(frames), progress)
+        return RenderJob(shot, frames, variant, sim, out)
+    manifest = read_manifest(sim) or {}
+    if args.sim is not None and manifest.get("simulation_key") != shot.simulation_key():
+        raise InputError(f"--sim {args.sim}: simulated from other settings than {given} (simulate it again)")
+    if manifest.get("frames", 0) < max(frames):
+        raise InputError(f"{sim.sim}: has {manifest.get('frames', 0)} frames, frame {max(frames)} asked for")
+    return RenderJob(shot, frames, variant, sim, out)
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .render.loop import render_shot
+
+    job = prepare_render(args, progress=_progress_bar(f"simulate {args.shot.stem}"))
+    result = render_shot(
+        job.shot, job.out, job.frames, job.variant, overwrite=args.overwrite, preview=args.preview,
+        progress=_progress_bar(f"render {job.shot.shot.name}"), sim=job.sim,
+    )
+    per_frame = sum(result.seconds) / max(len(result.seconds), 1)
+    print(
+        f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
+        f"({per_frame:.2f} s/frame, {job.variant}), {len(result.skipped)} already there"
+    )
+    if result.contact_sheet is not None:
+        print(result.contact_sheet)
+    return 0
+
+
+def cmd_doctor(args: argparse.Namespace) -> int:
+    from .render.variants import doctor_report
+
+    for line in doctor_report():
+        print(line)
+    return 0
+
+
+# --- parser ---------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="droplets",
+        description="Water droplets running down structured surfaces: simulate, preview, render.",
+    )
+    parser.add_argument("--version", action="version", version=f"droplets {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("check", help="validate a shot file and print it resolved")
+    p.add_argument("shot", type=Path, metavar="SHOT")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("keys", help="print every shot-file key with its default and meaning (Markdown)")
+    p.set_defaults(func=cmd_keys)
+
+    p = sub.add_parser("simulate", help="run the simulation stage: droplet states and trail maps")
+    p.add_argument("shot", type=Path, metavar="SHOT")
+    p.add_argument("--out", type=Path, help="output folder (default: outputs/<shot name>)")
+    p.add_argument("--frames", type=_positive_int, metavar="N", help="frames to simulate (default: the shot's)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("preview", help="trajectories and trail over the texture (PNG) and a trail animation (GIF)")
+    p.add_argument("shot", type=Path, metavar="SHOT")
+    p.add_argument("--out", type=Path, help="output folder (default: outputs/<shot name>)")
+    p.set_defaults(func=cmd_preview)
+
+    p = sub.add_parser("render", help="path-trace the simulated frames into EXR frames (Mitsuba 3)")
+    p.add_argument("shot", type=Path, metavar="SHOT", help="a shot file, or an output folder holding a simulation")
+    p.add_argument("--frames", metavar="RANGE", help="frames to render: 1-48, 7 or 1,5,9-12 (default: all)")
+    p.add_argument("--spp", type=_positive_int, metavar="N", help="samples per pixel (default: the shot's)")
+    p.add_argument("--resolution", metavar="WxH", help="frame size in pixels, e.g. 640x360")
+    p.add_argument("--variant", metavar="V", help="auto|cuda|llvm|scalar (default: the shot's, auto)")
+    p.add_argument("--out", type=Path, help="output folder (default: outputs/<shot name>)")
+    p.add_argument("--sim", type=Path, metavar="DIR", help="render the simulation in DIR (never simulate)")
+    p.add_argument("--overwrite", action="store_true", help="render frames that already exist again")
+    p.add_argument("--preview", action="store_true", help="also write sRGB PNG previews and a contact sheet")
+    p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("doctor", help="print the variants, LLVM, GPU, threads and versions found")
+    p.set_defaults(func=cmd_doctor)
+
+    p = sub.add_parser("refs", help="list the image-test references, or render them anew (--update)")
+    p.add_argument("cases", nargs="*", metavar="CASE", help="cases (default: all)")
+    p.add_argument("--update", action="store_true", help="render the references at high spp and store them")
+    p.add_argument("--spp", type=_positive_int, help="reference samples per pixel (default 16384)")
+    p.add_argument("--dir", type=Path, help="reference folder (default: tests/references)")
+    p.set_defaults(func=cmd_refs)
+
+    p = sub.add_parser("bench", help="print performance figures")
+    p.add_argument(
+        "what", choices=["sim", "render", "tests"],
+        help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
+        "tests: wall time of the image-comparison suite",
+    )
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InputError as exc:
+        print(f"droplets: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("droplets: interrupted", file=sys.stderr)
+        return 130

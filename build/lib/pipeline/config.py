@@ -1,0 +1,390 @@
+"""Typed, validated shot configuration: one TOML file describes one shot.
+
+`load_shot(path)` parses and validates everything once, before anything runs or is written, and
+raises `ShotError` with a one-line message naming the file, the key and the reason. Every field
+has a unit and a default; the resolved shot (all defaults filled in) is what the stages see.
+"""
+
+from __future__ import annotations
+
+import difflib
+import hashlib
+import json
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+import tomli_w
+import tomllib
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from .io.images import read_image
+
+BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
+
+# Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
+SIMULATION_VERSION = 1
+
+
+class InputError(ValueError):
+    """Bad input from the user (a file, a key, an option): the CLI prints it and exits 2."""
+
+
+class ShotError(InputError):
+    """A shot file that cannot be used; the message is one line: file, key, reason."""
+
+
+class _Section(BaseModel):
+    # strict: no silent "48" -> 48 or true -> 1 coercion; frozen: stages cannot mutate the shot.
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True)
+
+
+PositiveFloat = Annotated[float, Field(gt=0)]
+UnitInterval = Annotated[float, Field(ge=0, le=1)]
+Vec3 = tuple[float, float, float]
+
+
+class ShotSection(_Section):
+    name: str = Field("shot", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
+    """Shot name: names the output folder and the frames (letters, digits, `_ . -`)."""
+    frames: int = Field(48, ge=1, le=100_000)
+    """Number of frames to simulate and render."""
+    fps: float = Field(24.0, gt=0, le=1000)
+    """Frames per second (frame f shows time (f - 1) / fps)."""
+    seed: int = Field(0, ge=0, lt=2**63)
+    """Seed of every random choice (initial droplets); same seed, same output."""
+    substeps: int = Field(10, ge=1, le=10_000)
+    """Simulation substeps per frame; the physical step is dt = 1 / (fps * substeps) seconds."""
+
+
+class SurfaceSection(_Section):
+    texture: str = "brick"
+    """Built-in name (brick, gravel, grass, flat, sine) or an image path relative to the shot file."""
+    size: tuple[PositiveFloat, PositiveFloat] = (0.4, 0.4)
+    """[W, H] of the surface in metres (W across, H up the slope)."""
+    tilt: float = Field(90.0, ge=0, le=90)
+    """Degrees from horizontal: 0 = floor, 90 = wall."""
+    bump_height: float = Field(0.002, ge=0, le=0.1)
+    """Height of the bumps in metres per unit of luminance."""
+    blur: float = Field(0.0, ge=0, le=64)
+    """Gaussian blur of the height field, sigma in texels (0 = none)."""
+    sine_period: PositiveFloat = 0.02
+    """Period in metres of the ridges of the built-in `sine` texture."""
+    resolution: int = Field(512, ge=8, le=8192)
+    """Texels on the longer side of the built-in `flat` and `sine` textures."""
+
+
+class DropletsSection(_Section):
+    count: int = Field(30, ge=0, le=10_000_000)
+    """Droplets present at the start."""
+    radius: tuple[PositiveFloat, PositiveFloat] = (0.0015, 0.004)
+    """[min, max] contact radius a in metres, drawn uniformly."""
+    contact_angle: float = Field(70.0, gt=0, lt=180)
+    """Contact angle theta in degrees (water on glass 20-50, on stone or paint 60-90)."""
+    region: tuple[tuple[UnitInterval, UnitInterval], tuple[UnitInterval, UnitInterval]] = (
+        (0.05, 0.95),
+        (0.55, 0.95),
+    )
+    """[[u0, u1], [v0, v1]]: where droplets start, in surface uv (v = 1 is the top edge)."""
+    ior: float = Field(1.333, ge=1.0, le=3.0)
+    """Index of refraction of the droplets (water 1.333)."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> DropletsSection:
+        if self.radius[0] > self.radius[1]:
+            raise ValueError(f"radius: min {self.radius[0]} is larger than max {self.radius[1]}")
+        for axis, (lo, hi) in zip("uv", self.region):
+            if lo > hi:
+                raise ValueError(f"region: {axis} range [{lo}, {hi}] is reversed")
+        return self
+
+
+class PhysicsSection(_Section):
+    model: Literal["jonsson-hast"] = "jonsson-hast"
+    """Dynamics model; `jonsson-hast` is the paper's (model.md section 3)."""
+    affinity: float = Field(3.0e-5, ge=0)
+    """Resistance alpha in newtons (eq. 1): droplets whose driving force |d| is below it stay put."""
+    max_speed: PositiveFloat = 0.1
+    """Speed cap in m/s (paper 3.3)."""
+    bump_epsilon: float = Field(0.02, ge=0, lt=1)
+    """Bumpiness threshold: a point is bumpy where N . N' < 1 - epsilon (eq. 9)."""
+    bumpy_speed_factor: float = Field(0.4, gt=0, le=1)
+    """On bumpy points the speed cap is max_speed times this factor."""
+    gravity: Vec3 = (0.0, 0.0, -9.81)
+    """Gravity in m/s^2, world coordinates, Z up."""
+
+
+class TrailSection(_Section):
+    resolution: int = Field(1024, ge=8, le=16384)
+    """Texels of the wetness map on the longer side of the surface."""
+    wet_roughness: UnitInterval = 0.05
+    """Roughness (alpha) of the surface where fully wet."""
+    dry_roughness: UnitInterval = 0.6
+    """Roughness (alpha) of the dry surface."""
+    wet_darkening: UnitInterval = 0.25
+    """Fraction by which a fully wet surface darkens its base colour."""
+
+
+class RenderSection(_Section):
+    spp: int = Field(64, ge=1, le=1_000_000)
+    """Samples per pixel."""
+    resolution: tuple[Annotated[int, Field(ge=1, le=16384)], Annotated[int, Field(ge=1, le=16384)]] = (
+        640,
+        360,
+    )
+    """[width, height] of the frames in pixels."""
+    variant: Literal["auto", "cuda", "llvm", "scalar"] = "auto"
+    """Mitsuba variant: auto picks cuda, else llvm (if libLLVM is usable), else scalar."""
+    max_depth: int = Field(12, ge=1, le=1024)
+    """Path depth; light through a droplet and back needs at least 8."""
+    aovs: bool = False
+    """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
+    droplet_geometry: Literal["auto", "spheres", "mesh"] = "auto"
+    """Droplet pool: analytic `spheres`, or one merged `mesh` (144 flat-shaded triangles per
+    droplet; faster for many droplets); auto: spheres up to 64 droplets, the mesh above."""
+    transparent_shadows: bool = True
+    """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
+    Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""
+
+
+class CameraSection(_Section):
+    position: Vec3 | None = None
+    """Camera position in metres; default: in front of the surface, framing it."""
+    target: Vec3 | None = None
+    """Point looked at; default: the surface centre."""
+    up: Vec3 | None = None
+    """Up vector of the image; default: up the slope of the surface (world +z on a wall)."""
+    fov: float = Field(40.0, gt=0, lt=180)
+    """Horizontal field of view in degrees."""
+    framing: Literal["fit", "fill"] = "fit"
+    """Default camera (no position): `fit` shows the whole surface, `fill` crops it to fill the frame."""
+    aperture: PositiveFloat | None = None
+    """Lens aperture radius in metres; with focus_distance makes a thin-lens (defocus) camera."""
+    focus_distance: PositiveFloat | None = None
+    """Distance in metres to the plane in focus (thin lens)."""
+
+    @model_validator(mode="after")
+    def _lens_pair(self) -> CameraSection:
+        if (self.aperture is None) != (self.focus_distance is None):
+            raise ValueError("aperture and focus_distance go together (a thin-lens camera needs both)")
+        return self
+
+
+class LightSection(_Section):
+    type: Literal["studio", "sunsky", "envmap", "constant"] = "studio"
+    """studio: a large window light plus a dim sky; sunsky; envmap (an image); constant."""
+    radiance: float = Field(1.0, ge=0)
+    """Scale of the light, 1 = a normally exposed frame (studio: window radiance / 5; constant: its
+    radiance; envmap: scale of the image; sunsky: scale of sun and sky, 1 = twice Mitsuba's units)."""
+    environment: float = Field(0.15, ge=0)
+    """studio: radiance of the dim uniform environment around the window."""
+    window_size: tuple[PositiveFloat, PositiveFloat] = (0.6, 0.8)
+    """studio: [width, height] of the window light in metres."""
+    window_position: Vec3 | None = None
+    """studio: window centre in metres; default: up and to the side of the camera."""
+    envmap: str | None = None
+    """envmap: image path (EXR, or an 8/16-bit PNG/JPEG/TIFF read as sRGB) relative to the shot file."""
+    sun_direction: Vec3 | None = None
+    """sunsky: direction towards the sun (world, Z up); default from the time and place."""
+    latitude: float = Field(48.0, ge=-90, le=90)
+    """sunsky: degrees north."""
+    longitude: float = Field(11.0, ge=-180, le=180)
+    """sunsky: degrees east."""
+    timezone: float = Field(1.0, ge=-12, le=14)
+    """sunsky: hours from UTC."""
+    date: tuple[int, int, int] = (2026, 6, 21)
+    """sunsky: [year, month, day]."""
+    hour: float = Field(15.0, ge=0, lt=24)
+    """sunsky: local time in hours."""
+    turbidity: float = Field(3.0, ge=1, le=10)
+    """sunsky: atmospheric turbidity."""
+    facing: float = Field(180.0, ge=0, lt=360)
+    """sunsky with time and place: compass direction in degrees (0 north, 90 east) the surface's
+    outward normal faces; 180 = south, sunlit around midday in the northern hemisphere."""
+    sun_scale: float = Field(1.0, ge=0)
+    """sunsky: scale of the sun relative to the sky (0 = sky only)."""
+    fill: float = Field(0.0, ge=0)
+    """sunsky: radiance of a window fill light placed like the studio window (0 = none)."""
+
+    @model_validator(mode="after")
+    def _envmap_path(self) -> LightSection:
+        if self.type == "envmap" and not self.envmap:
+            raise ValueError("envmap: type = 'envmap' needs an image path")
+        return self
+
+
+class Shot(_Section):
+    """A whole shot. `source` is the file it came from (not a TOML key)."""
+
+    shot: ShotSection = ShotSection()
+    surface: SurfaceSection = SurfaceSection()
+    droplets: DropletsSection = DropletsSection()
+    physics: PhysicsSection = PhysicsSection()
+    trail: TrailSection = TrailSection()
+    render: RenderSection = RenderSection()
+    camera: CameraSection = CameraSection()
+    light: LightSection = LightSection()
+
+    # --- derived quantities, used by several stages -----------------------------------------
+    @property
+    def dt(self) -> float:
+        """The physical substep in seconds."""
+        return 1.0 / (self.shot.fps * self.shot.substeps)
+
+    def texture_path(self) -> Path | None:
+        """The texture file, or None for a built-in texture (paths are absolute once loaded)."""
+        tex = self.surface.texture
+        return None if tex in BUILTIN_TEXTURES else Path(tex)
+
+    def to_toml_dict(self) -> dict[str, Any]:
+        """Every key with its value (defaults filled in), ready for TOML (None values omitted)."""
+        return _drop_none(self.model_dump(mode="json"))
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.to_toml_dict())
+
+    def simulation_key(self) -> str:
+        """Hash of everything the simulation output depends on (render settings excluded),
+        so changing spp or the camera never re-simulates."""
+        data = {k: v for k, v in self.model_dump(mode="json").items() if k in _SIMULATION_SECTIONS}
+        # Frames only add to the end and the name only labels: neither changes a simulated frame.
+        data["shot"] = {k: v for k, v in data["shot"].items() if k not in ("name", "frames")}
+        data["version"] = SIMULATION_VERSION
+        tex = self.texture_path()
+        if tex is not None:
+            data["texture_sha256"] = hashlib.sha256(tex.read_bytes()).hexdigest()
+        blob = json.dumps(data, sort_keys=True).encode()
+        return hashlib.sha256(blob).hexdigest()[:16]
+
+    def with_overrides(self, section: str, **values: Any) -> Shot:
+        """A copy with some keys of one section replaced, validated like the file was."""
+        merged = self.model_dump(mode="python")
+        merged[section] = {**merged[section], **values}
+        return Shot.model_validate(merged)
+
+
+_SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "trail")
+
+
+def _drop_none(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    return value
+
+
+def _lists_to_tuples(value: Any) -> Any:
+    """TOML arrays arrive as lists; strict validation wants the fixed-length tuples declared."""
+    if isinstance(value, dict):
+        return {k: _lists_to_tuples(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return tuple(_lists_to_tuples(v) for v in value)
+    return value
+
+
+def _format_loc(loc: tuple[Any, ...]) -> str:
+    text = ""
+    for item in loc:
+        text += f"[{item}]" if isinstance(item, int) else (f".{item}" if text else str(item))
+    return text or "(top level)"
+
+
+def _known_keys(loc: tuple[Any, ...]) -> list[str]:
+    """The valid keys at the place an unknown key was found, for a 'did you mean' hint."""
+    model: type[BaseModel] = Shot
+    for item in loc[:-1]:
+        field = model.model_fields.get(str(item))
+        if field is None or not (isinstance(field.annotation, type) and issubclass(field.annotation, BaseModel)):
+            return []
+        model = field.annotation
+    return list(model.model_fields)
+
+
+def _describe(error: dict[str, Any]) -> tuple[str, str]:
+    loc = tuple(error["loc"])
+    if error["type"] == "extra_forbidden":
+        hint = difflib.get_close_matches(str(loc[-1]), _known_keys(loc), n=1)
+        reason = "unknown key" + (f" (did you mean '{hint[0]}'?)" if hint else "")
+        return _format_loc(loc), reason
+    msg = error["msg"].removeprefix("Value error, ")
+    # A cross-field validator names its key at the start of its message ("radius: ...").
+    head, sep, rest = msg.partition(": ")
+    if sep and error["type"] == "value_error" and " " not in head:
+        loc = (*loc, head)
+        msg = rest
+    return _format_loc(loc), msg
+
+
+def parse_shot(data: dict[str, Any], source: str | Path = "<shot>") -> Shot:
+    """Validate a parsed TOML document; raises ShotError naming the file, key and reason."""
+    try:
+        return Shot.model_validate(_lists_to_tuples(data))
+    except ValidationError as exc:
+        key, reason = _describe(exc.errors()[0])
+        raise ShotError(f"{source}: {key}: {reason}") from None
+
+
+def load_shot(path: str | Path, texture_required: bool = True) -> Shot:
+    """Read, validate and resolve a shot file: paths become absolute, files must be readable.
+
+    `texture_required=False` is for rendering a finished simulation, whose folder already holds
+    the surface maps: the texture file may since have gone."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ShotError(f"{path}: cannot read shot file: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise ShotError(f"{path}: not a text file (expected UTF-8 TOML)") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ShotError(f"{path}: malformed TOML: {exc}") from None
+    shot = parse_shot(data, path)
+    if "shot" not in data or "name" not in data.get("shot", {}):
+        shot = shot.with_overrides("shot", name=_safe_name(path.stem))
+    return _resolve_files(shot, path, texture_required)
+
+
+def _safe_name(stem: str) -> str:
+    cleaned = "".join(c if c.isalnum() or c in "_.-" else "_" for c in stem)
+    return cleaned or "shot"
+
+
+def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Shot:
+    """Make file paths absolute (relative to the shot file) and check that they can be read."""
+    base = path.resolve().parent
+    if shot.texture_path() is not None:
+        tex = (base / shot.surface.texture).resolve()
+        if texture_required:
+            _check_image(read_image, tex, path, "surface.texture")
+        shot = shot.with_overrides("surface", texture=str(tex))
+    if shot.light.envmap:
+        env = (base / shot.light.envmap).resolve()
+        _check_image(read_image, env, path, "light.envmap")
+        shot = shot.with_overrides("light", envmap=str(env))
+    return shot
+
+
+def _check_image(reader: Any, image: Path, shot_path: Path, key: str) -> None:
+    if not image.is_file():
+        raise ShotError(f"{shot_path}: {key}: file not found: {image}")
+    try:
+        reader(image)
+    except Exception as exc:  # any decoder failure means the same thing to the user
+        first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise ShotError(f"{shot_path}: {key}: cannot read image {image}: {first_line}") from None
+
+
+def key_reference() -> str:
+    """Markdown tables of every shot key with its default and meaning (`droplets keys`, README)."""
+    lines: list[str] = []
+    for section, field in Shot.model_fields.items():
+        lines += ["", f"**[{section}]**", "", "| key | default | meaning |", "|---|---|---|"]
+        for key, info in field.annotation.model_fields.items():
+            default = info.default
+            if default is None:
+                shown = "(none)"
+            else:
+                shown = json.dumps(default)  # numbers, strings, booleans, arrays: as TOML writes them
+            meaning = " ".join((info.description or "").split()).replace("|", "\\|")
+            lines.append(f"| `{key}` | `{shown}` | {meaning} |")
+    return "\n".join(lines[1:]) + "\n"

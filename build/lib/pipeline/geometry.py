@@ -1,0 +1,64 @@
+"""Geometry both stages share: where the surface lies in the world, and a droplet's cap shape.
+
+Surface frame (model.md section 1): the surface is centred at the origin, +u along world +x,
++v up the slope, tilted about x from a floor (normal +z) to a wall facing -y.
+
+Droplet size, shape and mass (model.md section 5): a resting drop is a spherical cap.
+For contact radius a and contact angle theta: sphere radius R = a / sin(theta), cap height
+h = R (1 - cos theta), volume V = pi h^2 (3R - h) / 3, mass m = rho V. The render draws a
+sphere of radius R whose centre sits R cos(theta) below the surface. Works on floats and arrays.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+WATER_DENSITY = 1000.0  # kg / m^3
+
+
+def surface_frame(tilt_degrees: float) -> tuple[tuple[float, float, float], ...]:
+    """World directions (X, V, N') of +u, +v (up the slope) and the outward surface normal.
+
+    The surface is centred at the origin; u runs along world +x; tilt rotates it about x from
+    horizontal (normal +z) to a wall facing -y (normal -y), so a camera on -y sees a wall.
+    """
+    t = math.radians(tilt_degrees)
+    x_axis = (1.0, 0.0, 0.0)
+    v_axis = (0.0, math.cos(t), math.sin(t))
+    normal = (0.0, -math.sin(t), math.cos(t))
+    return x_axis, v_axis, normal
+
+
+def surface_point(surface: Any, uv: Any) -> np.ndarray:
+    """World positions (n, 3), metres, of surface coordinates uv (n, 2) on the centred surface
+    (`surface`: the shot's [surface] section, for its tilt and size)."""
+    x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(surface.tilt))
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    w, h = surface.size
+    return ((uv[:, :1] - 0.5) * w) * x_axis + ((uv[:, 1:] - 0.5) * h) * v_axis
+
+
+def sphere_radius(contact_radius, contact_angle_deg):
+    return contact_radius / np.sin(np.radians(contact_angle_deg))
+
+
+def cap_height(contact_radius, contact_angle_deg):
+    return sphere_radius(contact_radius, contact_angle_deg) * (1.0 - np.cos(np.radians(contact_angle_deg)))
+
+
+def cap_volume(contact_radius, contact_angle_deg):
+    big_r = sphere_radius(contact_radius, contact_angle_deg)
+    h = cap_height(contact_radius, contact_angle_deg)
+    return np.pi * h * h * (3.0 * big_r - h) / 3.0
+
+
+def droplet_mass(contact_radius, contact_angle_deg, density: float = WATER_DENSITY):
+    return density * cap_volume(contact_radius, contact_angle_deg)
+
+
+def centre_depth(contact_radius, contact_angle_deg):
+    """How far below the surface the sphere's centre sits, R cos(theta) (negative above 90 deg)."""
+    return sphere_radius(contact_radius, contact_angle_deg) * np.cos(np.radians(contact_angle_deg))

@@ -1,0 +1,129 @@
+"""Images and files, read and written in one place: EXR, 8/16-bit images, PNG previews, text.
+
+Every write goes to a temporary name beside its target and is renamed over it, so a killed run
+never leaves a half-written file behind. A leaf module: numpy, OpenEXR, colour-science, imageio.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import colour
+import numpy as np
+import OpenEXR
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside `path`; rename it over `path` only if the block succeeds."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def write_text(path: Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+
+
+def write_json(path: Path, data: Any) -> None:
+    write_text(path, json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+# --- EXR ---------------------------------------------------------------------------------------
+
+
+def write_exr(
+    path: Path,
+    channels: dict[str, np.ndarray],
+    attributes: dict[str, Any] | None = None,
+    compression: Any = OpenEXR.ZIP_COMPRESSION,
+) -> None:
+    """Write a scanline EXR atomically. `channels` maps names ('Y', 'RGB', 'RGBA', 'Z', 'N.X' ...)
+    to float16/float32 arrays (H, W) or (H, W, C); extra header `attributes` are stored as given."""
+    header: dict[str, Any] = {"compression": compression, "type": OpenEXR.scanlineimage}
+    header.update(attributes or {})
+    data = {name: np.ascontiguousarray(arr) for name, arr in channels.items()}
+    with atomic_path(path) as tmp:
+        with OpenEXR.File(header, data) as exr:
+            exr.write(str(tmp))
+
+
+def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """All channels (as the file groups them, e.g. 'RGB' or 'Y') and the header of an EXR."""
+    with OpenEXR.File(str(path), separate_channels=False) as exr:
+        channels = {name: np.array(ch.pixels) for name, ch in exr.channels().items()}
+        return channels, dict(exr.header())
+
+
+def read_exr_rgb(path: Path) -> np.ndarray:
+    """The RGB channels of an EXR as float32 (H, W, 3); a single-channel image is repeated."""
+    channels, _ = read_exr(Path(path))
+    for name in ("RGB", "RGBA"):
+        if name in channels:
+            return np.ascontiguousarray(channels[name][..., :3], dtype=np.float32)
+    if len(channels) == 1:
+        only = next(iter(channels.values()))
+        if only.ndim == 2:
+            return np.repeat(only[..., None], 3, axis=2).astype(np.float32)
+    raise ValueError(f"no RGB channels in {path} (found {sorted(channels)})")
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read an image file as linear RGB float32 (H, W, 3).
+
+    8/16-bit images (PNG, JPEG, TIFF) are taken as sRGB-encoded and decoded; EXR files are taken
+    as linear already. Radiance .hdr has no reader among our dependencies: convert it to EXR.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".exr":
+        return read_exr_rgb(path)
+    import imageio.v3 as iio
+
+    if suffix == ".hdr":
+        raise ValueError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
+    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit.
+    data = np.asarray(iio.imread(path, plugin="pillow"))
+    if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
+        data = data[..., :-1]
+    if data.ndim == 2:
+        data = data[..., None]
+    if data.ndim != 3 or data.shape[2] not in (1, 3):
+        raise ValueError(f"unsupported image shape {data.shape}")
+    if data.shape[2] == 1:
+        data = np.repeat(data, 3, axis=2)
+    if np.issubdtype(data.dtype, np.integer):
+        encoded = data.astype(np.float64) / np.iinfo(data.dtype).max
+        linear = colour.cctf_decoding(encoded, function="sRGB")
+    else:  # float data in a non-HDR container: assume it is encoded like the 8-bit case
+        linear = colour.cctf_decoding(np.clip(data, 0, 1), function="sRGB")
+    return np.ascontiguousarray(linear, dtype=np.float32)
+
+
+# --- 8-bit previews ------------------------------------------------------------------------
+
+
+def to_srgb8(rgb: np.ndarray) -> np.ndarray:
+    """Linear Rec.709 -> 8-bit sRGB through colour-science's encoding (clipped, no tone curve)."""
+    encoded = colour.cctf_encoding(np.clip(rgb.astype(np.float64), 0.0, 1.0), function="sRGB")
+    return np.round(np.clip(encoded, 0, 1) * 255).astype(np.uint8)
+
+
+def write_png(path: Path, rgb8: np.ndarray) -> None:
+    import imageio.v3 as iio
+
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, rgb8, extension=".png")
+
+

@@ -1,0 +1,196 @@
+"""Droplet-aware rendering helpers: transparent shadows and the droplet coverage mask.
+
+`droplet_path` is Mitsuba's `path` integrator (unidirectional, next-event estimation with MIS,
+Russian roulette) with one change, the "transparent shadows" of production renderers: a shadow
+ray that meets a droplet (a shape whose BSDF is delta-transmissive) passes on, weighted by the
+water's Fresnel transmittance 1 - F at each interface, instead of being blocked. Under a sun,
+whose 0.5 degree disc BSDF sampling almost never finds through the glass, this is what keeps the
+surface under a droplet lit (platform.md, lighting). Light a BSDF-sampled path reaches by
+refracting through a droplet after a non-delta vertex was also brought by that vertex's shadow
+ray (straight through); the two are weighted by the MIS power heuristic from that vertex, so a
+sharp glossy lobe keeps its correctly refracted window highlight, and small lights (the sun)
+come through the shadow ray. Light seen through droplets from the camera stays as in `path`.
+"""
+
+from __future__ import annotations
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+NAME = "droplet_path"
+# Droplet interfaces a shadow ray may pass: 2 per droplet (in and out), a few overlapping drops.
+SHADOW_PASSES = 6
+
+
+def _mis_weight(pdf_a, pdf_b):
+    a2 = dr.square(pdf_a)
+    w = a2 / (a2 + dr.square(pdf_b))
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+def _is_droplet(si: mi.SurfaceInteraction3f, ray: mi.Ray3f):
+    flags = si.bsdf(ray).flags()
+    return si.is_valid() & mi.has_flag(flags, mi.BSDFFlags.DeltaTransmission)
+
+
+class DropletPathIntegrator(mi.SamplingIntegrator):
+    """`path` with shadow rays that pass through droplets (Fresnel-weighted)."""
+
+    def __init__(self, props: mi.Properties):
+        super().__init__(props)
+        self.max_depth = int(props.get("max_depth", 12))
+        self.rr_depth = int(props.get("rr_depth", 5))
+        self.eta = float(props.get("eta", 1.333 / 1.000277))
+
+    def shadow_transmittance(
+        self, scene: mi.Scene, si: mi.SurfaceInteraction3f, ds: mi.DirectionSample3f, active
+    ):
+        """(T, crossed): the fraction of the light from ds that reaches si (0 behind opaque shapes,
+        prod(1 - F) through droplets: straight through, and reciprocity makes the exit Fresnel equal
+        the entry's), and whether the shadow ray crossed a droplet."""
+        T = mi.Float(1.0)
+        crossed = mi.Bool(False)
+        ray = si.spawn_ray_to(ds.p)
+        alive = mi.Bool(active)
+        for _ in range(SHADOW_PASSES):
+            hit = scene.ray_intersect(ray, mi.RayFlags.Minimal, coherent=False, active=alive)
+            blocked = alive & hit.is_valid()
+            drop = blocked & _is_droplet(hit, ray)
+            cos_i = dr.abs(dr.dot(hit.n, ray.d))
+            fresnel = mi.fresnel(cos_i, self.eta)[0]
+            T = dr.select(drop, T * (1.0 - fresnel), dr.select(blocked, 0.0, T))
+            alive &= drop
+            crossed |= drop
+            ray = mi.Ray3f(hit.spawn_ray_to(ds.p))
+        # Still inside a stack of drops after SHADOW_PASSES: call it blocked (rare, and dark anyway).
+        return dr.select(alive, 0.0, T), crossed
+
+    @dr.syntax
+    def sample(self, scene, sampler, ray, medium=None, active=True):
+        bsdf_ctx = mi.BSDFContext()
+        ray = mi.Ray3f(ray)
+        L = mi.Spectrum(0.0)
+        beta = mi.Spectrum(1.0)
+        eta = mi.Float(1.0)
+        depth = mi.UInt32(0)
+        active = mi.Bool(active)
+        valid_ray = mi.Bool(False)
+        prev_si = dr.zeros(mi.SurfaceInteraction3f)
+        prev_bsdf_pdf = mi.Float(1.0)
+        prev_bsdf_delta = mi.Bool(True)
+        seen_smooth = mi.Bool(False)  # a non-delta vertex has occurred on this path
+        through_drop = mi.Bool(False)  # the delta chain since the last such vertex refracted through water
+        smooth_p = mi.Point3f(0.0)  # that vertex's position and the pdf of its BSDF sample
+        smooth_pdf = mi.Float(0.0)
+
+        while active:
+            si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0))
+
+            # Emitter hit by BSDF sampling (MIS against the previous vertex's emitter sample).
+            ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+            em_pdf = scene.pdf_emitter_direction(prev_si, ds, ~prev_bsdf_delta)
+            mis_bsdf = dr.select(prev_bsdf_delta, 1.0, _mis_weight(prev_bsdf_pdf, em_pdf))
+            # Refracted through water from a smooth vertex: that vertex's shadow ray also brought
+            # this light (straight through). Weight the two like MIS from that vertex, so sharp
+            # glossy lobes keep their correctly refracted highlight and small lights (the sun)
+            # come through the shadow ray.
+            refracted_light = seen_smooth & through_drop
+            ref = dr.zeros(mi.Interaction3f)
+            ref.p = smooth_p
+            ds_smooth = mi.DirectionSample3f(scene, si=si, ref=ref)
+            em_pdf_smooth = scene.pdf_emitter_direction(ref, ds_smooth, refracted_light)
+            mis_bsdf = dr.select(refracted_light, _mis_weight(smooth_pdf, em_pdf_smooth), mis_bsdf)
+            L = dr.fma(beta, ds.emitter.eval(si, prev_bsdf_pdf > 0) * mis_bsdf, L)
+
+            active_next = ((depth + 1) < self.max_depth) & si.is_valid()
+            bsdf = si.bsdf(ray)
+
+            # Emitter sampling with transparent shadows.
+            active_em = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+            ds, em_weight = scene.sample_emitter_direction(si, sampler.next_2d(), False, active_em)
+            active_em &= ds.pdf != 0.0
+            transmittance, _ = self.shadow_transmittance(scene, si, ds, active_em)
+            wo = si.to_local(ds.d)
+            bsdf_value, bsdf_pdf = bsdf.eval_pdf(bsdf_ctx, si, wo, active_em)
+            mis_em = dr.select(ds.delta, 1.0, _mis_weight(ds.pdf, bsdf_pdf))
+            L = dr.select(active_em, dr.fma(beta, bsdf_value * em_weight * mis_em * transmittance, L), L)
+
+            # BSDF sampling.
+            bsdf_sample, bsdf_weight = bsdf.sample(
+                bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next
+            )
+            ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
+            delta = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.Delta)
+            refracted = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.DeltaTransmission)
+            through_drop = dr.select(delta, through_drop | refracted, False)
+            smooth = active_next & ~delta
+            seen_smooth |= smooth
+            smooth_p = dr.select(smooth, si.p, smooth_p)
+            smooth_pdf = dr.select(smooth, bsdf_sample.pdf, smooth_pdf)
+
+            beta *= bsdf_weight
+            eta *= bsdf_sample.eta
+            valid_ray |= active & si.is_valid() & ~mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.Null)
+            prev_si = si
+            prev_bsdf_pdf = bsdf_sample.pdf
+            prev_bsdf_delta = delta
+            depth[si.is_valid()] += 1
+
+            # Russian roulette, as in Mitsuba's path integrator.
+            beta_max = dr.max(mi.unpolarized_spectrum(beta))
+            active_next &= beta_max != 0.0
+            rr_prob = dr.minimum(beta_max * dr.square(eta), 0.95)
+            rr_active = depth >= self.rr_depth
+            beta[rr_active] *= dr.rcp(rr_prob)
+            rr_continue = sampler.next_1d() < rr_prob
+            active_next &= ~rr_active | rr_continue
+            active = active_next
+
+        return L, valid_ray, []
+
+    def aov_names(self):
+        return []
+
+    def to_string(self):
+        return f"DropletPathIntegrator[max_depth={self.max_depth}]"
+
+
+_registered: set[str] = set()
+
+
+def register() -> str:
+    """Register `droplet_path` for the current variant (idempotent); returns the plugin name."""
+    variant = mi.variant()
+    if variant not in _registered:
+        mi.register_integrator(NAME, lambda props: DropletPathIntegrator(props))
+        _registered.add(variant)
+    return NAME
+
+
+def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
+    """(H, W) fraction of each pixel's n x n stratified primary rays whose first hit is a droplet."""
+    sensor = scene.sensors()[0]
+    width, height = (int(x) for x in sensor.film().crop_size())
+    n = subsamples
+    if mi.variant().startswith("scalar"):  # no vectorised rays: one ray per pixel centre
+        mask = np.zeros((height, width), dtype=np.float32)
+        for y in range(height):
+            for x in range(width):
+                ray, _ = sensor.sample_ray(
+                    0.0, 0.5, mi.Point2f((x + 0.5) / width, (y + 0.5) / height), mi.Point2f(0.5)
+                )
+                si = scene.ray_intersect(ray)
+                # Scalar: a miss has no BSDF at all (dereferencing it crashes), so test first.
+                if si.is_valid():
+                    mask[y, x] = float(mi.has_flag(si.bsdf(ray).flags(), mi.BSDFFlags.DeltaTransmission))
+        return mask
+    idx = dr.arange(mi.UInt32, width * height * n * n)
+    sub = idx % (n * n)
+    pixel = idx // (n * n)
+    px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
+    py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    hits = np.array(dr.select(_is_droplet(si, ray), 1.0, 0.0), dtype=np.float32)
+    return hits.reshape(height, width, n * n).mean(axis=-1)

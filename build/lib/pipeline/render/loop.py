@@ -1,0 +1,258 @@
+"""The render loop: a simulation folder -> path-traced EXR frames (model.md sections 5, 6, 7).
+
+Everything comes from the simulation output (`io.simframes`): surface maps, droplet tables and
+wetness maps, so a simulation folder alone is enough to render. One Mitsuba scene per process,
+built from the first frame to render and then updated in place frame by frame
+(`update.FrameUpdater`), so after frame 1 nothing is compiled again. Each frame is
+written atomically as `frames/<shot>.FFFF.exr`: half RGBA in linear Rec.709, optional AOVs
+(Z, N, albedo, droplet mask) and header attributes that say how it was made. Frames already on
+disk are skipped unless `overwrite`, so an interrupted batch resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import Executor, Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import colour
+import numpy as np
+
+from .. import __version__
+from ..config import Shot
+from ..io.images import read_exr, to_srgb8, write_exr, write_png
+from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_surface_maps, read_trail
+
+REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
+# Coverage samples per pixel side for the droplet mask (n x n primary rays per pixel).
+MASK_SUBSAMPLES = 2
+
+
+def chromaticities() -> tuple[float, ...]:
+    """Rec.709 primaries and D65 white point (rx, ry, gx, gy, bx, by, wx, wy), from colour-science."""
+    return tuple(float(x) for x in np.concatenate([REC709.primaries.ravel(), REC709.whitepoint]))
+
+
+# --- EXR frames ----------------------------------------------------------------------------
+
+
+def frame_attributes(shot: Shot, frame: int, spp: int, seed: int, variant: str) -> dict[str, Any]:
+    import mitsuba as mi
+
+    return {
+        "chromaticities": chromaticities(),
+        "shot": shot.shot.name,
+        "frame": int(frame),
+        "spp": int(spp),
+        "seed": int(seed),
+        "variant": variant,
+        "pipelineVersion": f"droplets {__version__}",
+        "mitsubaVersion": mi.__version__,
+    }
+
+
+def exr_channels(image: np.ndarray, mask: np.ndarray | None) -> dict[str, np.ndarray]:
+    """Name the rendered tensor's channels as compositing tools expect.
+
+    image: (H, W, 4) RGBA, or (H, W, 11) RGBA + depth, sh_normal xyz, albedo rgb (the `aov`
+    integrator's order). mask: (H, W) droplet coverage or None.
+    """
+    channels = {"RGBA": image[..., :4].astype(np.float16)}
+    if image.shape[-1] > 4:
+        alpha = image[..., 3]
+        depth = image[..., 4].astype(np.float32)
+        # The film averages depth over all of a pixel's samples, misses counting 0: dividing by
+        # the coverage (alpha) gives the mean depth of the hits. No hit: far away, as compositors
+        # read Z.
+        with np.errstate(divide="ignore", invalid="ignore"):
+            channels["Z"] = np.where(alpha > 1e-4, depth / alpha, np.inf).astype(np.float32)
+        for i, axis in enumerate("XYZ"):
+            channels[f"N.{axis}"] = image[..., 5 + i].astype(np.float16)
+        for i, c in enumerate("RGB"):
+            channels[f"albedo.{c}"] = image[..., 8 + i].astype(np.float16)
+    if mask is not None:
+        channels["droplet.Y"] = mask.astype(np.float16)
+    return channels
+
+
+# --- previews ------------------------------------------------------------------------------
+
+
+def contact_sheet(pngs: Sequence[Path], path: Path, columns: int = 6, thumb_width: int = 240) -> Path | None:
+    """Tile frame previews into one PNG (thumbnails, in frame order)."""
+    import imageio.v3 as iio
+    from PIL import Image
+
+    if not pngs:
+        return None
+    thumbs = []
+    for p in pngs:
+        img = Image.fromarray(iio.imread(p)[..., :3])
+        h = max(1, round(img.height * thumb_width / img.width))
+        thumbs.append(np.asarray(img.resize((thumb_width, h), Image.Resampling.LANCZOS)))
+    h, w = thumbs[0].shape[:2]
+    cols = min(columns, len(thumbs))
+    rows = -(-len(thumbs) // cols)
+    gap = 4
+    sheet = np.full((rows * (h + gap) + gap, cols * (w + gap) + gap, 3), 24, dtype=np.uint8)
+    for i, t in enumerate(thumbs):
+        r, c = divmod(i, cols)
+        sheet[
+            gap + r * (h + gap) : gap + r * (h + gap) + h, gap + c * (w + gap) : gap + c * (w + gap) + w
+        ] = t[:h, :w]
+    write_png(path, sheet)
+    return path
+
+
+# --- the renderer --------------------------------------------------------------------------
+
+
+@dataclass
+class RenderResult:
+    rendered: list[int] = field(default_factory=list)
+    skipped: list[int] = field(default_factory=list)
+    seconds: list[float] = field(default_factory=list)
+    variant: str = ""
+    previews: list[Path] = field(default_factory=list)
+    contact_sheet: Path | None = None
+
+
+class ShotRenderer:
+    """One loaded scene for a shot; `render_frame(f)` updates it to frame f and renders."""
+
+    def __init__(
+        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: SurfaceMaps | None = None
+    ):
+        import mitsuba as mi
+
+        from .frame import frame_data
+        from .scene import scene_dict
+        from .update import FrameUpdater
+
+        mi.set_variant(variant)
+        self.mi = mi
+        self.shot = shot
+        self.sim = sim
+        self.variant = variant
+        self.surface = surface if surface is not None else read_surface_maps(sim)
+        self._frame_data = frame_data
+        # The pool holds the most droplets any frame of this batch shows, so the scene's shape
+        # (and with it the compiled kernels) stays the same for the whole batch.
+        self.pool_size = max((int(read_droplets(sim.droplets(f))["alive"].sum()) for f in frames), default=0)
+        first = self.frame_data(frames[0])
+        self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
+        self.updater = FrameUpdater(shot, self.scene, self.pool_size)
+        self._pending: tuple[int, Future] | None = None
+
+    def prefetch(self, frame: int, executor: Executor) -> None:
+        """Start reading `frame`'s simulation output on `executor`; `update(frame)` will use it."""
+        self._pending = (frame, executor.submit(self.frame_data, frame))
+
+    def frame_data(self, frame: int):
+        return self._frame_data(
+            self.shot,
+            self.surface,
+            read_droplets(self.sim.droplets(frame)),
+            read_trail(self.sim.trail(frame)),
+        )
+
+    def update(self, frame: int) -> None:
+        pending, self._pending = self._pending, None
+        data = pending[1].result() if pending is not None and pending[0] == frame else self.frame_data(frame)
+        self.updater.update(data)
+
+    def render_frame(self, frame: int, spp: int | None = None, seed: int | None = None) -> np.ndarray:
+        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs])."""
+        self.update(frame)
+        spp = self.shot.render.spp if spp is None else spp
+        seed = frame if seed is None else seed
+        return np.array(self.mi.render(self.scene, spp=spp, seed=seed), dtype=np.float32)
+
+    def droplet_mask(self) -> np.ndarray:
+        """Fraction of each pixel's primary rays (n x n stratified) that hit a droplet first."""
+        from .integrators import droplet_coverage
+
+        return droplet_coverage(self.scene, MASK_SUBSAMPLES)
+
+
+def render_shot(
+    shot: Shot,
+    paths: ShotPaths,
+    frames: Sequence[int],
+    variant: str,
+    overwrite: bool = False,
+    preview: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+    sim: ShotPaths | None = None,
+    renderer: ShotRenderer | None = None,
+) -> RenderResult:
+    """Render `frames` of a simulated shot (simulation in `sim`, default `paths`) into
+    paths.frames; returns what was done. `renderer`: an already built scene to reuse (bench)."""
+    result = RenderResult(variant=variant)
+    todo = [f for f in frames if overwrite or not paths.frame(shot.shot.name, f).exists()]
+    result.skipped = [f for f in frames if f not in todo]
+    _remove_stale_partials(paths)
+    if progress is not None:
+        progress(0, len(todo))
+    if todo:
+        if renderer is None:
+            renderer = ShotRenderer(shot, sim if sim is not None else paths, todo, variant)
+        spp = shot.render.spp
+        # Reading frame f + 1 and writing frame f - 1 run on a worker thread while frame f
+        # renders (drjit releases the GIL while its kernels run), hiding the file I/O.
+        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-io") as io:
+            writing: Future | None = None
+            for done, frame in enumerate(todo, start=1):
+                start = time.perf_counter()
+                image = renderer.render_frame(frame, spp=spp, seed=frame)
+                mask = renderer.droplet_mask() if shot.render.aovs else None
+                if done < len(todo):
+                    renderer.prefetch(todo[done], io)
+                if writing is not None:
+                    writing.result()  # one frame in flight at most; raises what the write raised
+                writing = io.submit(_write_frame, shot, paths, frame, image, mask, spp, variant, preview)
+                result.rendered.append(frame)
+                result.seconds.append(time.perf_counter() - start)
+                if progress is not None and done < len(todo):
+                    progress(done, len(todo))
+            if writing is not None:
+                writing.result()
+            if progress is not None:
+                progress(len(todo), len(todo))
+    if preview:
+        result.previews = _previews_for(shot, paths, frames)
+        result.contact_sheet = contact_sheet(result.previews, paths.frames / f"{shot.shot.name}.contact.png")
+    return result
+
+
+def _write_frame(
+    shot: Shot, paths: ShotPaths, frame: int, image: np.ndarray, mask, spp: int, variant: str, preview: bool
+) -> None:
+    out = paths.frame(shot.shot.name, frame)
+    write_exr(out, exr_channels(image, mask), frame_attributes(shot, frame, spp, frame, variant))
+    if preview:
+        write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(image[..., :3]))
+
+
+def _previews_for(shot: Shot, paths: ShotPaths, frames: Sequence[int]) -> list[Path]:
+    """PNG previews of `frames`, made from the EXRs on disk for frames rendered earlier."""
+    pngs = []
+    for f in frames:
+        png = paths.frame(shot.shot.name, f, "png")
+        exr = paths.frame(shot.shot.name, f)
+        if not png.exists() and exr.exists():
+            channels, _ = read_exr(exr)
+            write_png(png, to_srgb8(channels["RGBA"][..., :3]))
+        if png.exists():
+            pngs.append(png)
+    return pngs
+
+
+def _remove_stale_partials(paths: ShotPaths) -> None:
+    """A killed render leaves its temporary `.NAME.partial` behind: never a frame, safe to drop."""
+    if paths.frames.is_dir():
+        for tmp in paths.frames.glob(".*.partial"):
+            tmp.unlink(missing_ok=True)

@@ -1,0 +1,410 @@
+"""Shot -> Mitsuba scene: the only module that knows Mitsuba plugin names (model.md sections 2, 5, 6).
+
+`scene_dict` is a pure function of the shot, the surface maps and one frame's droplets and
+wetness (`frame.FrameData`): a nested dict for `mi.load_dict`, testable without rendering.
+`update.FrameUpdater` then changes that one loaded scene frame by frame.
+
+Geometry: the surface is Mitsuba's `rectangle` ([-1, 1]^2 in local xy, uv = (x + 1) / 2,
+(y + 1) / 2, shading frame s = dp_du, t = dp_dv). Its transform sends local x to world +u and
+local y to world +v, so Mitsuba's uv and tangent frame are the simulation's. Mitsuba's bitmap
+maps v = 0 to the first row of its data while our maps keep v = 1 in row 0, so every map is
+flipped vertically on its way in (`to_mitsuba_rows`).
+
+A droplet is a `dielectric` sphere of radius R = a / sin(theta) centred R cos(theta) below the
+surface (model.md section 5); the pool holds a fixed number of spheres and parks the unused
+ones, shrunk, behind the surface, so droplets can come and go without changing the scene's shape.
+Pools above MESH_ABOVE droplets are one merged, flat-shaded triangle mesh instead (measured
+faster there, see `droplets bench render`), updated through its vertex positions.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import mitsuba as mi
+import numpy as np
+
+from ..config import Shot
+from ..geometry import surface_frame
+from ..io.simframes import SurfaceMaps
+from .frame import FrameData
+
+AIR_IOR = 1.000277
+DROP_PREFIX = "drop"
+SURFACE_ID = "surface"
+# Parked (unused) pool spheres: this radius (metres) this far behind the surface centre. The
+# opaque surface hides them from the camera and they are too small to shadow anything.
+PARK_RADIUS = 1e-5
+PARK_DEPTH = 0.01
+# The default window keeps at least this distance (metres) from what the camera looks at.
+WINDOW_MIN_DISTANCE = 1.0
+# Default-camera margin around the surface, as a fraction of its size.
+FRAME_MARGIN = 1.06
+
+
+def drop_key(index: int) -> str:
+    return f"{DROP_PREFIX}{index:05d}"
+
+
+def to_mitsuba_rows(image: np.ndarray) -> np.ndarray:
+    """Our maps keep v = 1 in row 0; Mitsuba's bitmap reads row 0 at v = 0: flip the rows."""
+    data = image if image.ndim == 3 else image[..., None]
+    return np.ascontiguousarray(data[::-1], dtype=np.float32)
+
+
+def _vec(a: Any) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64)
+
+
+# --- transforms ----------------------------------------------------------------------------------
+
+
+def surface_matrix(shot: Shot) -> np.ndarray:
+    """4x4 to_world of the rectangle: local x -> +u (W/2), local y -> +v (H/2), local z -> N'."""
+    x_axis, v_axis, normal = (_vec(a) for a in surface_frame(shot.surface.tilt))
+    w, h = shot.surface.size
+    m = np.eye(4)
+    m[:3, 0] = x_axis * (w / 2)
+    m[:3, 1] = v_axis * (h / 2)
+    m[:3, 2] = normal
+    return m
+
+
+def sphere_matrix(centre: np.ndarray, radius: float) -> np.ndarray:
+    m = np.diag([radius, radius, radius, 1.0])
+    m[:3, 3] = centre
+    return m
+
+
+def park_centre(shot: Shot) -> np.ndarray:
+    return -PARK_DEPTH * _vec(surface_frame(shot.surface.tilt)[2])
+
+
+def look_at_matrix(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Mitsuba's look_at as a matrix (local +z towards the target), numpy so tests need no variant."""
+    direction = target - origin
+    direction /= np.linalg.norm(direction)
+    left = np.cross(up, direction)
+    if np.linalg.norm(left) < 1e-9:
+        raise ValueError("camera up vector is parallel to the viewing direction")
+    left /= np.linalg.norm(left)
+    new_up = np.cross(direction, left)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = left, new_up, direction, origin
+    return m
+
+
+@dataclass(frozen=True)
+class CameraPlacement:
+    origin: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+
+
+def camera_placement(shot: Shot) -> CameraPlacement:
+    """The shot's camera, or by default one on the surface normal that frames the surface
+    (`framing`: all of it, or cropped to fill the frame)."""
+    cam = shot.camera
+    _, v_axis, normal = (_vec(a) for a in surface_frame(shot.surface.tilt))
+    target = _vec(cam.target) if cam.target is not None else np.zeros(3)
+    # Image up defaults to up the slope, which is world +z on a wall and still defined on a floor.
+    up = _vec(cam.up) if cam.up is not None else v_axis
+    if cam.position is not None:
+        return CameraPlacement(_vec(cam.position), target, up)
+    width_px, height_px = shot.render.resolution
+    tan_x = math.tan(math.radians(cam.fov) / 2)
+    tan_y = tan_x * height_px / width_px
+    w, h = shot.surface.size
+    if cam.framing == "fill":  # the tighter side fills the frame, a little inside the edges
+        distance = min(w / 2 / tan_x, h / 2 / tan_y) / FRAME_MARGIN
+    else:
+        distance = FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
+    return CameraPlacement(target + distance * normal, target, up)
+
+
+def window_centre(shot: Shot, camera: CameraPlacement) -> np.ndarray:
+    """Default window: a softbox behind the photographer, a little above and to the left, so its
+    mirror image falls on the surface (the glossy wet trails and droplets catch it) while the
+    camera's frustum never shows it."""
+    if shot.light.window_position is not None:
+        return _vec(shot.light.window_position)
+    view = camera.target - camera.origin
+    distance = np.linalg.norm(view)
+    view /= distance
+    side = np.cross(view, camera.up)
+    side /= np.linalg.norm(side)
+    up = np.cross(side, view)
+    point = camera.origin + distance * (-0.15 * side + 0.25 * up - 0.3 * view)
+    # A close-up camera must not pull the window onto the wall (it would flood the frame):
+    # keep it at least WINDOW_MIN_DISTANCE from the target, in the same direction.
+    offset = point - camera.target
+    reach = np.linalg.norm(offset)
+    return camera.target + offset / reach * max(reach, WINDOW_MIN_DISTANCE)
+
+
+# --- the scene dictionary -----------------------------------------------------------------------
+
+
+def scalar_transform(m: np.ndarray) -> mi.ScalarTransform4f:
+    return mi.ScalarTransform4f(m.tolist())
+
+
+def _bitmap(data: np.ndarray, raw: bool) -> dict[str, Any]:
+    return {
+        "type": "bitmap",
+        "data": mi.TensorXf(to_mitsuba_rows(data)),
+        "raw": raw,
+        "filter_type": "bilinear",
+        # Clamp like the simulation's sampler: edge texels extend, nothing wraps.
+        "wrap_mode": "clamp",
+    }
+
+
+def _sensor(shot: Shot) -> dict[str, Any]:
+    cam = shot.camera
+    place = camera_placement(shot)
+    width, height = shot.render.resolution
+    sensor: dict[str, Any] = {
+        "type": "perspective",
+        "fov": cam.fov,
+        "fov_axis": "x",
+        "to_world": scalar_transform(look_at_matrix(place.origin, place.target, place.up)),
+        "near_clip": 1e-3,
+        "far_clip": 1e3,
+        "film": {
+            "type": "hdrfilm",
+            "width": width,
+            "height": height,
+            "pixel_format": "rgba",
+            "rfilter": {"type": "gaussian"},
+        },
+        "sampler": {"type": "independent", "sample_count": shot.render.spp},
+    }
+    if cam.aperture is not None:
+        sensor.update(type="thinlens", aperture_radius=cam.aperture, focus_distance=cam.focus_distance)
+    return sensor
+
+
+def _area_light(centre: np.ndarray, target: np.ndarray, size: tuple[float, float], radiance: float) -> dict:
+    up = np.array([0.0, 0.0, 1.0])
+    if abs(np.dot(up, (target - centre) / np.linalg.norm(target - centre))) > 0.99:
+        up = np.array([0.0, 1.0, 0.0])
+    m = look_at_matrix(centre, target, up) @ np.diag([size[0] / 2, size[1] / 2, 1.0, 1.0])
+    return {
+        "type": "rectangle",
+        "to_world": scalar_transform(m),
+        "emitter": {"type": "area", "radiance": {"type": "rgb", "value": radiance}},
+        # The back of the window is black: it should neither reflect nor hide the scene's light.
+        "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}},
+    }
+
+
+# The window's radiance at `radiance = 1`: it subtends about 0.3 sr from the surface, so this
+# gives a mid-grey wall an exposure comparable to the other light types.
+STUDIO_WINDOW_RADIANCE = 5.0
+# Measured here: a sunlit white diffuse wall reads about 0.2, the blue sky 0.1-0.25 in Mitsuba's
+# sunsky units; twice that exposes a sunlit surface like the studio light at `radiance = 1`.
+SUNSKY_EXPOSURE = 2.0
+# Envmaps are authored Y up (lat-long, Mitsuba's convention); our world is Z up.
+ENVMAP_Y_UP_TO_Z_UP = np.array([[1, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def _sky_rotation(facing_deg: float, tilt_deg: float) -> np.ndarray:
+    """Rotation about world z taking the sky's compass to ours, so the surface faces `facing`.
+
+    Measured on Mitsuba 3.9's sunsky: the noon sun lies along its local +x (south) and the
+    afternoon sun along +y (west). Compass azimuth A (0 north, 90 east) is then the local
+    horizontal direction (-cos A, -sin A); the surface's outward normal points along world -y.
+    """
+    a = math.radians(facing_deg)
+    local = math.atan2(-math.sin(a), -math.cos(a))
+    phi = -math.pi / 2 - local
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s, 0, 0], [s, c, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]], dtype=float)
+
+
+def _lights(shot: Shot) -> dict[str, Any]:
+    light = shot.light
+    out: dict[str, Any] = {}
+    camera = camera_placement(shot)
+    if light.type == "studio":
+        window = STUDIO_WINDOW_RADIANCE * light.radiance
+        out["window"] = _area_light(window_centre(shot, camera), camera.target, light.window_size, window)
+        if light.environment > 0:
+            out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.environment}}
+    elif light.type == "constant":
+        out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.radiance}}
+    elif light.type == "envmap":
+        out["sky"] = {
+            "type": "envmap",
+            "filename": str(light.envmap),
+            "scale": light.radiance,
+            "to_world": scalar_transform(ENVMAP_Y_UP_TO_Z_UP),
+        }
+    elif light.type == "sunsky":
+        sky: dict[str, Any] = {
+            "type": "sunsky",
+            "turbidity": light.turbidity,
+            "sun_scale": light.radiance * light.sun_scale * SUNSKY_EXPOSURE,
+            "sky_scale": light.radiance * SUNSKY_EXPOSURE,
+        }
+        if light.sun_direction is not None:
+            sky["sun_direction"] = mi.ScalarVector3f(light.sun_direction)
+        else:
+            year, month, day = light.date
+            minutes = (light.hour % 1.0) * 60
+            sky["to_world"] = scalar_transform(_sky_rotation(light.facing, shot.surface.tilt))
+            sky.update(
+                latitude=light.latitude,
+                longitude=light.longitude,
+                timezone=light.timezone,
+                year=year,
+                month=month,
+                day=day,
+                hour=int(light.hour),
+                minute=int(minutes),
+                second=(minutes % 1.0) * 60,
+            )
+        out["sky"] = sky
+        if light.fill > 0:
+            # A soft window fill (as a reflector would give on set) so droplet shadows are not black.
+            fill = STUDIO_WINDOW_RADIANCE * light.fill
+            out["window"] = _area_light(window_centre(shot, camera), camera.target, light.window_size, fill)
+    else:  # pragma: no cover - the config's Literal makes this unreachable
+        raise ValueError(f"unknown light type {light.type!r}")
+    return out
+
+
+def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
+    """`droplet_path` (transparent shadows; `path` when render.transparent_shadows is false or in
+    a scalar variant) with the shot's depth; wrapped in `aov` for depth, shading normal and
+    albedo when aovs are asked for."""
+    kind = "path"
+    # A Python integrator in a scalar variant runs Python per sample (hours per frame): the scalar
+    # fallback keeps Mitsuba's own `path` and so the black-shadow limitation under a sun.
+    if shot.render.transparent_shadows and not mi.variant().startswith("scalar"):
+        from .integrators import register
+
+        kind = register()
+    inner: dict[str, Any] = {"type": kind, "max_depth": shot.render.max_depth}
+    if kind != "path":  # shadow rays weigh droplet interfaces by the droplets' own Fresnel
+        inner["eta"] = shot.droplets.ior / AIR_IOR
+    if not aovs:
+        return inner
+    return {"type": "aov", "aovs": "z:depth,n:sh_normal,alb:albedo", "image": inner}
+
+
+AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
+
+
+def scene_dict(
+    shot: Shot, surface: SurfaceMaps, first: FrameData, pool_size: int, aovs: bool | None = None
+) -> dict:
+    """The whole scene for `mi.load_dict`, with a pool of `pool_size` droplets (spheres or one
+    merged mesh, `droplet_geometry`): the first frame's droplets placed, the rest parked.
+    Needs a Mitsuba variant set (transforms, tensors, the mesh)."""
+    if pool_size < len(first.radii):
+        raise ValueError(
+            f"pool of {pool_size} spheres is smaller than the frame's {len(first.radii)} droplets"
+        )
+    aovs = shot.render.aovs if aovs is None else aovs
+    scene: dict[str, Any] = {
+        "type": "scene",
+        "integrator": integrator_dict(shot, aovs),
+        "sensor": _sensor(shot),
+        SURFACE_ID: {
+            "type": "rectangle",
+            "to_world": scalar_transform(surface_matrix(shot)),
+            "bsdf": {
+                "type": "normalmap",
+                "normalmap": _bitmap(surface.normal_map, raw=True),
+                "bsdf": {
+                    "type": "principled",
+                    "base_color": _bitmap(first.base_color, raw=False),
+                    "roughness": _bitmap(first.roughness, raw=True),
+                },
+            },
+        },
+        "water": {"type": "dielectric", "int_ior": shot.droplets.ior, "ext_ior": AIR_IOR},
+    }
+    scene.update(_lights(shot))
+    if droplet_geometry(shot, pool_size) == "mesh":
+        if pool_size == 0:  # an empty mesh cannot be traced
+            return scene
+        mesh = droplet_mesh(pool_size)
+        mesh.set_bsdf(mi.load_dict(scene["water"]))
+        mi_params = mi.traverse(mesh)
+        mi_params["vertex_positions"] = mi.Float(mesh_positions(first, pool_size, park_centre(shot)))
+        mi_params.update()
+        scene[DROPS_MESH_ID] = mesh
+        return scene
+    parked = park_centre(shot)
+    for i in range(pool_size):
+        placed = i < len(first.radii)
+        m = sphere_matrix(first.centres[i], first.radii[i]) if placed else sphere_matrix(parked, PARK_RADIUS)
+        scene[drop_key(i)] = {
+            "type": "sphere",
+            "to_world": scalar_transform(m),
+            "bsdf": {"type": "ref", "id": "water"},
+        }
+    return scene
+
+
+# --- the merged-mesh droplet pool (many droplets) ---------------------------------------------
+
+DROPS_MESH_ID = "drops"
+# Above this many droplets in the pool one merged mesh renders faster than analytic spheres
+# (`droplets bench render` here: equal at 10, mesh 1.35x faster at 100, 3x at 1000).
+MESH_ABOVE = 64
+# Low-poly sphere per droplet: rings x segments (144 triangles), flat-shaded. Smooth vertex
+# normals were tried: on a dielectric they disagree with the geometry, paths get trapped
+# bouncing inside and frames took 2.4x longer. At the sizes where the mesh is used a droplet
+# spans a few pixels, so the facets do not show.
+MESH_RINGS, MESH_SEGMENTS = 6, 12
+
+
+def droplet_geometry(shot: Shot, pool_size: int) -> str:
+    choice = shot.render.droplet_geometry
+    if choice == "auto":
+        return "mesh" if pool_size > MESH_ABOVE else "spheres"
+    return choice
+
+
+def unit_sphere(rings: int = MESH_RINGS, segments: int = MESH_SEGMENTS) -> tuple[np.ndarray, np.ndarray]:
+    """Unit sphere vertices (V, 3) and outward-facing triangles (F, 3)."""
+    theta = np.linspace(0, np.pi, rings + 1)
+    phi = np.linspace(0, 2 * np.pi, segments, endpoint=False)
+    t, p = np.meshgrid(theta, phi, indexing="ij")
+    verts = np.stack([np.sin(t) * np.cos(p), np.sin(t) * np.sin(p), np.cos(t)], -1).reshape(-1, 3)
+    faces = []
+    for r in range(rings):
+        for k in range(segments):
+            a, b = r * segments + k, r * segments + (k + 1) % segments
+            c, d = a + segments, b + segments
+            faces += [(a, c, b), (b, c, d)]
+    return verts, np.array(faces, dtype=np.uint32)
+
+
+def droplet_mesh(pool_size: int) -> mi.Mesh:
+    """One mesh of `pool_size` unit spheres (positions set per frame), flat-shaded."""
+    unit, tris = unit_sphere()
+    mesh = mi.Mesh(DROPS_MESH_ID, len(unit) * pool_size, len(tris) * pool_size)
+    params = mi.traverse(mesh)
+    offsets = (np.arange(pool_size, dtype=np.uint32) * len(unit))[:, None, None]
+    params["faces"] = mi.UInt32((tris[None] + offsets).ravel())
+    params["vertex_positions"] = mi.Float(np.zeros(len(unit) * pool_size * 3, np.float32))
+    params.update()
+    return mesh
+
+
+def mesh_positions(frame: FrameData, pool_size: int, parked: np.ndarray) -> np.ndarray:
+    """Flat float32 vertex positions of the pool: the frame's droplets, then parked ones."""
+    unit, _ = unit_sphere()
+    centres = np.empty((pool_size, 3))
+    radii = np.full(pool_size, PARK_RADIUS)
+    centres[:] = parked
+    n = len(frame.radii)
+    centres[:n], radii[:n] = frame.centres, frame.radii
+    return (centres[:, None, :] + radii[:, None, None] * unit[None]).astype(np.float32).ravel()

@@ -1,0 +1,66 @@
+"""Per-frame in-place updates of one loaded scene (platform.md: never reload per frame).
+
+`FrameUpdater` moves the droplet pool (sphere transforms, or the merged mesh's vertex positions)
+and swaps the trail-driven roughness and base-colour data through `mi.traverse` /
+`params.update()`: data, not code, so nothing recompiles after frame 1.
+"""
+
+from __future__ import annotations
+
+import mitsuba as mi
+
+from ..config import Shot
+from .frame import FrameData
+from .scene import (
+    DROPS_MESH_ID,
+    PARK_RADIUS,
+    SURFACE_ID,
+    drop_key,
+    droplet_geometry,
+    mesh_positions,
+    park_centre,
+    scalar_transform,
+    sphere_matrix,
+    to_mitsuba_rows,
+)
+
+ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
+BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
+
+
+class FrameUpdater:
+    """Moves the pool spheres and swaps the trail maps of a loaded scene, in place."""
+
+    def __init__(self, shot: Shot, scene: mi.Scene, pool_size: int):
+        self.shot = shot
+        self.params = mi.traverse(scene)
+        self.pool_size = pool_size
+        self.geometry = droplet_geometry(shot, pool_size)
+        self._park_centre = park_centre(shot)
+        self._parked = sphere_matrix(self._park_centre, PARK_RADIUS)
+        self._placed = pool_size  # force every sphere to be written on the first update
+        drops = f"{DROPS_MESH_ID}.vertex_positions" if self.geometry == "mesh" else f"{drop_key(0)}.to_world"
+        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, *((drops,) if pool_size else ())):
+            if key not in self.params:
+                raise KeyError(f"scene has no parameter {key!r}")
+
+    def update(self, frame: FrameData) -> None:
+        n = len(frame.radii)
+        if n > self.pool_size:
+            raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} spheres")
+        p = self.params
+        if self.geometry == "mesh" and self.pool_size:
+            # Moving vertices is data, not code: the BVH is rebuilt, no kernel recompiles.
+            p[f"{DROPS_MESH_ID}.vertex_positions"] = mi.Float(
+                mesh_positions(frame, self.pool_size, self._park_centre)
+            )
+        else:
+            for i in range(n):
+                p[f"{drop_key(i)}.to_world"] = scalar_transform(sphere_matrix(frame.centres[i], frame.radii[i]))
+            # Only spheres that were placed last frame need parking again.
+            for i in range(n, max(self._placed, n)):
+                p[f"{drop_key(i)}.to_world"] = scalar_transform(self._parked)
+        self._placed = n
+        p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
+        p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
+        p.update()

@@ -1,0 +1,405 @@
+"""The simulation stage: droplets steered by the bump map's normals (Jonsson & Hast 2002, sec. 3).
+
+Per substep of fixed physical length dt, for every droplet (model.md section 3):
+    f_ext = m g;  d = f_ext - (N . f_ext) N  (eq. 2);  a = ((|d| - alpha) / m) d^  (eq. 5)
+    v += a dt  (eq. 6);  v_p = projection of v onto the surface plane  (eq. 7);  P += v_p dt  (eq. 8)
+    |v_p| <= max_speed, times bumpy_speed_factor where N . N' < 1 - epsilon  (sec. 3.3, eq. 9)
+
+Everything runs in the surface's own frame: x along +u and y along +v (metres, from the
+bottom-left corner), z along the polygon normal N'. In that frame the plane projection of
+eq. 7 (onto span{T, B}) simply drops z, and gravity is a constant vector. Never imports Mitsuba.
+
+`advance_frame` is the fast path (numba: all substeps of a droplet in registers, droplets in
+parallel, capsules stamped afterwards); `reference_substep` is the same physics as plain
+vectorised numpy, kept as the readable specification, the test oracle and the benchmark baseline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from ..config import Shot
+from ..geometry import droplet_mass, surface_frame, surface_point
+from .surface import Surface
+from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, trail_shape
+
+# OpenMP's threads wake fastest between the two short parallel kernels of a frame (measured
+# here: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first it finds.
+numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
+# --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def bilinear_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
+    """Bilinear interpolation (not yet normalised) of a (rows, cols, 3) normal map at (u, v).
+
+    Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
+    edges the edge texels extend (clamp), as the render's bitmap lookup does.
+    """
+    rows = normals.shape[0]
+    cols = normals.shape[1]
+    fx = min(max(u * cols - 0.5, 0.0), cols - 1.0)
+    fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
+    c0 = int(fx)
+    r0 = int(fy)
+    c1 = min(c0 + 1, cols - 1)
+    r1 = min(r0 + 1, rows - 1)
+    tx = fx - c0
+    ty = fy - r0
+    w00 = (1.0 - tx) * (1.0 - ty)
+    w01 = tx * (1.0 - ty)
+    w10 = (1.0 - tx) * ty
+    w11 = tx * ty
+    nx = w00 * normals[r0, c0, 0] + w01 * normals[r0, c1, 0] + w10 * normals[r1, c0, 0] + w11 * normals[r1, c1, 0]
+    ny = w00 * normals[r0, c0, 1] + w01 * normals[r0, c1, 1] + w10 * normals[r1, c0, 1] + w11 * normals[r1, c1, 1]
+    nz = w00 * normals[r0, c0, 2] + w01 * normals[r0, c1, 2] + w10 * normals[r1, c0, 2] + w11 * normals[r1, c1, 2]
+    return nx, ny, nz
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
+    """The unit normal N at (u, v): the bilinear interpolation, normalised (model.md section 2)."""
+    nx, ny, nz = bilinear_normal(normals, u, v)
+    inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx * inv, ny * inv, nz * inv
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def gram_schmidt(
+    fx: float, fy: float, fz: float, nx: float, ny: float, nz: float
+) -> tuple[float, float, float]:
+    """d = f - (N . f) N (eq. 2) for a unit N: the part of the external force tangent to the bump."""
+    fn = fx * nx + fy * ny + fz * nz
+    return fx - fn * nx, fy - fn * ny, fz - fn * nz
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def substep(
+    px: float, py: float, ux: float, uy: float, mass: float, normals: np.ndarray,
+    width: float, height: float, gx: float, gy: float, gz: float,
+    affinity: float, max_speed: float, bump_epsilon: float, bumpy_factor: float, dt: float,
+) -> tuple[float, float, float, float]:
+    """One substep of one droplet; returns the new (x, y, vx, vy) in metres and m/s.
+
+    Square roots and divisions bound this loop's speed, so the unit normal is never formed:
+    with n the interpolated normal, N = n / |n|, d = f - (n . f) n / (n . n), and the bumpiness
+    test N . N' = n_z / |n| < 1 - epsilon is compared squared (n_z > 0 on any height field).
+    """
+    nx, ny, nz = bilinear_normal(normals, px / width, py / height)
+    n2 = nx * nx + ny * ny + nz * nz
+    fx, fy, fz = mass * gx, mass * gy, mass * gz
+    fn = (fx * nx + fy * ny + fz * nz) / n2
+    dx, dy, dz = fx - fn * nx, fy - fn * ny, fz - fn * nz  # eq. 2
+    drive = math.sqrt(dx * dx + dy * dy + dz * dz)
+    net = drive - affinity  # |d| - alpha: the net push along d^ (eq. 5)
+    if net >= 0.0:
+        if drive > 0.0:
+            k = net * dt / (mass * drive)
+            # v + a dt, then eq. 7: the component along N' (here z) is projected away.
+            ux += k * dx
+            uy += k * dy
+    else:
+        # Resistance beats the push: decelerate towards rest, never reverse (model.md sec. 3).
+        speed = math.sqrt(ux * ux + uy * uy)
+        if speed > 0.0:
+            slower = max(speed + net / mass * dt, 0.0)
+            ux *= slower / speed
+            uy *= slower / speed
+    smooth = 1.0 - bump_epsilon
+    cap = max_speed * bumpy_factor if nz * nz < smooth * smooth * n2 else max_speed
+    speed2 = ux * ux + uy * uy
+    if speed2 > cap * cap:
+        scale = cap / math.sqrt(speed2)
+        ux *= scale
+        uy *= scale
+    return px + ux * dt, py + uy * dt, ux, uy
+
+
+# Droplets per work item of `advance_frame`: small enough that a chunk's state stays in L1.
+CHUNK = 128
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def advance_frame(
+    x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, radius: np.ndarray,
+    mass: np.ndarray, alive: np.ndarray, stamp_x: np.ndarray, stamp_y: np.ndarray,
+    normals: np.ndarray, width: float, height: float, gx: float, gy: float, gz: float,
+    affinity: float, max_speed: float, bump_epsilon: float, bumpy_factor: float, dt: float,
+    substeps: int, segments: np.ndarray, segment_count: np.ndarray,
+) -> None:
+    """Advance every live droplet by `substeps` substeps, in place.
+
+    Within a chunk the substep loop is outside the droplet loop and the physics loop has no
+    early exits: one droplet's substeps form a dependency chain of square roots and divisions,
+    and interleaving independent droplets lets the CPU overlap them.
+
+    The trail is collected, not stamped, here: a droplet emits a capsule segment from where it
+    was last stamped whenever it has moved its contact radius a (a capsule covers a straight
+    path exactly; over a chord of length a the path's curvature is far below a texel), when it
+    leaves the surface, and at the end of the frame. segments: (n, capacity, 5) output rows
+    (x0, y0, x1, y1, a); segment_count: (n,) output.
+    """
+    n = x.shape[0]
+    capacity = segments.shape[1]
+    for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
+        lo = chunk * CHUNK
+        hi = min(n, lo + CHUNK)
+        for i in range(lo, hi):
+            segment_count[i] = 0
+        for _ in range(substeps):
+            # Physics first, in a loop with no early exits, so independent droplets overlap;
+            # a retired droplet is stepped too but never written back.
+            for i in range(lo, hi):
+                px, py, ux, uy = substep(
+                    x[i], y[i], vx[i], vy[i], mass[i], normals, width, height, gx, gy, gz,
+                    affinity, max_speed, bump_epsilon, bumpy_factor, dt,
+                )
+                live = alive[i]
+                x[i] = px if live else x[i]
+                y[i] = py if live else y[i]
+                vx[i] = ux if live else vx[i]
+                vy[i] = uy if live else vy[i]
+            for i in range(lo, hi):
+                if not alive[i]:
+                    continue
+                px, py = x[i], y[i]
+                off = px < 0.0 or px > width or py < 0.0 or py > height
+                lx, ly, a = stamp_x[i], stamp_y[i], radius[i]
+                count = segment_count[i]
+                # The last slot is kept for the end-of-frame segment.
+                if off or ((px - lx) ** 2 + (py - ly) ** 2 >= a * a and count < capacity - 1):
+                    _emit(segments, i, count, lx, ly, px, py, a)
+                    segment_count[i] = count + 1
+                    stamp_x[i], stamp_y[i] = px, py
+                if off:
+                    alive[i] = False
+        for i in range(lo, hi):
+            if alive[i] and (x[i] != stamp_x[i] or y[i] != stamp_y[i]):
+                _emit(segments, i, segment_count[i], stamp_x[i], stamp_y[i], x[i], y[i], radius[i])
+                segment_count[i] += 1
+                stamp_x[i], stamp_y[i] = x[i], y[i]
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _emit(segments, i, k, x0, y0, x1, y1, a) -> None:
+    segments[i, k, 0] = x0
+    segments[i, k, 1] = y0
+    segments[i, k, 2] = x1
+    segments[i, k, 3] = y1
+    segments[i, k, 4] = a
+
+
+# --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
+
+
+def gram_schmidt_direction(force: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """d = f - (N . f) N for arrays (..., 3) (eq. 2)."""
+    return force - np.sum(normal * force, axis=-1, keepdims=True) * normal
+
+
+def sample_normals_numpy(normals: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectorised `sample_normal`: (n, 3) unit normals at arrays u, v."""
+    rows, cols = normals.shape[:2]
+    fx = np.clip(u * cols - 0.5, 0.0, cols - 1.0)
+    fy = np.clip((1.0 - v) * rows - 0.5, 0.0, rows - 1.0)
+    c0 = fx.astype(np.int64)
+    r0 = fy.astype(np.int64)
+    c1 = np.minimum(c0 + 1, cols - 1)
+    r1 = np.minimum(r0 + 1, rows - 1)
+    tx = (fx - c0)[:, None]
+    ty = (fy - r0)[:, None]
+    n = (
+        (1 - tx) * (1 - ty) * normals[r0, c0]
+        + tx * (1 - ty) * normals[r0, c1]
+        + (1 - tx) * ty * normals[r1, c0]
+        + tx * ty * normals[r1, c1]
+    )
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)
+
+
+def reference_substep(state: DropletState, dyn: Dynamics, normals: np.ndarray) -> None:
+    """One substep of all live droplets in plain numpy, in place (no trail)."""
+    live = state.alive
+    p = np.stack([state.x[live], state.y[live]], axis=-1)
+    vel = np.stack([state.vx[live], state.vy[live]], axis=-1)
+    m = state.mass[live][:, None]
+    n = sample_normals_numpy(normals, p[:, 0] / dyn.width, p[:, 1] / dyn.height)
+    d = gram_schmidt_direction(m * np.asarray(dyn.gravity_local), n)
+    drive = np.linalg.norm(d, axis=-1, keepdims=True)
+    net = drive - dyn.affinity
+    d_hat = np.divide(d, drive, out=np.zeros_like(d), where=drive > 0)
+    pushed = vel + np.maximum(net, 0.0) / m * dyn.dt * d_hat[:, :2]
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    slower = np.maximum(speed + net / m * dyn.dt, 0.0)
+    braked = vel * np.divide(slower, speed, out=np.zeros_like(speed), where=speed > 0)
+    vel = np.where(net >= 0, pushed, braked)
+    cap = np.where(n[:, 2:] < 1.0 - dyn.bump_epsilon, dyn.max_speed * dyn.bumpy_speed_factor, dyn.max_speed)
+    speed = np.linalg.norm(vel, axis=-1, keepdims=True)
+    vel = vel * np.minimum(1.0, np.divide(cap, speed, out=np.ones_like(speed), where=speed > 0))
+    p = p + vel * dyn.dt
+    state.x[live], state.y[live] = p[:, 0], p[:, 1]
+    state.vx[live], state.vy[live] = vel[:, 0], vel[:, 1]
+    off = (p[:, 0] < 0) | (p[:, 0] > dyn.width) | (p[:, 1] < 0) | (p[:, 1] > dyn.height)
+    state.alive[np.flatnonzero(live)[off]] = False
+
+
+# --- state ---------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Dynamics:
+    """The shot's physics constants in the surface frame (SI units)."""
+
+    width: float
+    height: float
+    gravity_local: tuple[float, float, float]
+    """Gravity (m/s^2) along (+u, +v, N')."""
+    affinity: float
+    max_speed: float
+    bump_epsilon: float
+    bumpy_speed_factor: float
+    dt: float
+
+    @staticmethod
+    def from_shot(shot: Shot) -> Dynamics:
+        x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
+        g = np.asarray(shot.physics.gravity)
+        return Dynamics(
+            width=shot.surface.size[0],
+            height=shot.surface.size[1],
+            gravity_local=(float(g @ x_axis), float(g @ v_axis), float(g @ normal)),
+            affinity=shot.physics.affinity,
+            max_speed=shot.physics.max_speed,
+            bump_epsilon=shot.physics.bump_epsilon,
+            bumpy_speed_factor=shot.physics.bumpy_speed_factor,
+            dt=shot.dt,
+        )
+
+
+@dataclass
+class DropletState:
+    """Structure-of-arrays state of n droplets, surface frame, SI units; each array (n,)."""
+
+    id: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    vx: np.ndarray
+    vy: np.ndarray
+    radius: np.ndarray
+    """Contact radius a, metres."""
+    mass: np.ndarray
+    alive: np.ndarray
+    stamp_x: np.ndarray
+    """Where the trail was last stamped up to."""
+    stamp_y: np.ndarray
+
+    def select(self, keep: np.ndarray) -> DropletState:
+        return DropletState(**{k: v[keep] for k, v in vars(self).items()})
+
+
+def initial_droplets(shot: Shot, rng: np.random.Generator) -> DropletState:
+    """Droplets at rest, uniformly placed in the shot's start region with uniform contact radii."""
+    n = shot.droplets.count
+    (u0, u1), (v0, v1) = shot.droplets.region
+    width, height = shot.surface.size
+    x = rng.uniform(u0, u1, n) * width
+    y = rng.uniform(v0, v1, n) * height
+    radius = rng.uniform(shot.droplets.radius[0], shot.droplets.radius[1], n)
+    # Number droplets top to bottom, left to right: neighbours in memory are neighbours on the
+    # surface, so the kernels' normal-map reads and trail writes stay cache-friendly.
+    order = np.lexsort((x, -y))
+    x, y, radius = x[order], y[order], radius[order]
+    zeros = np.zeros(n)
+    return DropletState(
+        id=np.arange(n, dtype=np.int64), x=x, y=y, vx=zeros.copy(), vy=zeros.copy(), radius=radius,
+        mass=droplet_mass(radius, shot.droplets.contact_angle), alive=np.ones(n, dtype=bool),
+        stamp_x=x.copy(), stamp_y=y.copy(),
+    )
+
+
+class Simulation:
+    """A shot's droplets and trail, advanced one frame at a time.
+
+    Frame 1 is the initial state (t = 0); frame f shows t = (f - 1) / fps.
+    """
+
+    def __init__(self, shot: Shot, surface: Surface):
+        self.shot = shot
+        self.surface = surface
+        self.dynamics = Dynamics.from_shot(shot)
+        self.state = initial_droplets(shot, np.random.default_rng(shot.shot.seed))
+        self.frame = 1
+        self.wetness = np.zeros(trail_shape(shot.surface.size, shot.trail.resolution), dtype=np.float32)
+        self._normals = np.ascontiguousarray(surface.normals)
+        # A droplet moves at most max_speed / fps per frame, so this many spacing-triggered
+        # segments (plus the end-of-frame one) always fit.
+        travel = shot.physics.max_speed / shot.shot.fps
+        spacing = shot.droplets.radius[0]
+        self._capacity = int(min(shot.shot.substeps, math.ceil(travel / spacing))) + 2
+        self._nobody = self.state.select(np.zeros(len(self.state.id), dtype=bool))
+        self._retired = self._nobody
+        self._segments = np.empty((len(self.state.id), self._capacity, SEGMENT_FIELDS))
+        self._counts = np.zeros(len(self.state.id), dtype=np.int64)
+        s = self.state
+        # The wet spot under each droplet where it starts.
+        spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
+        self._stamp(spots, np.ones(len(s.id), dtype=np.int64))
+
+    @property
+    def time(self) -> float:
+        return (self.frame - 1) / self.shot.shot.fps
+
+    def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
+        w, h = self.shot.surface.size
+        stamp_capsules(self.wetness, segments, counts, w, h, numba.get_num_threads())
+
+    def step_frame(self) -> int:
+        """Advance to the next frame; returns the number of droplet-substeps computed."""
+        s, dyn = self.state, self.dynamics
+        n = len(s.id)
+        work = n * self.shot.shot.substeps  # the state holds live droplets only
+        if self._segments.shape[0] < n:
+            self._segments = np.empty((n, self._capacity, SEGMENT_FIELDS))
+            self._counts = np.zeros(n, dtype=np.int64)
+        segments = self._segments[:n]
+        counts = self._counts[:n]  # advance_frame zeroes what it uses
+        advance_frame(
+            s.x, s.y, s.vx, s.vy, s.radius, s.mass, s.alive, s.stamp_x, s.stamp_y, self._normals,
+            dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
+            dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps, segments, counts,
+        )
+        self._stamp(segments, counts)
+        # Droplets that left this frame are reported once (alive = False), then dropped.
+        if s.alive.all():
+            self._retired = self._nobody
+        else:
+            self._retired = s.select(~s.alive)
+            self.state = s.select(s.alive)
+        self.frame += 1
+        return work
+
+    def frame_arrays(self) -> dict[str, np.ndarray]:
+        """This frame's droplet table (model.md section 7), live droplets then those that just left."""
+        s = self.state
+        r = self._retired
+        x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(self.shot.surface.tilt))
+        width, height = self.shot.surface.size
+        x = np.concatenate([s.x, r.x])
+        y = np.concatenate([s.y, r.y])
+        vx = np.concatenate([s.vx, r.vx])
+        vy = np.concatenate([s.vy, r.vy])
+        position = surface_point(self.shot.surface, np.stack([x / width, y / height], axis=-1))
+        return {
+            "id": np.concatenate([s.id, r.id]),
+            "uv": np.stack([x / width, y / height], axis=-1),
+            "position": position,
+            "velocity": vx[:, None] * x_axis + vy[:, None] * v_axis,
+            "radius": np.concatenate([s.radius, r.radius]),
+            "mass": np.concatenate([s.mass, r.mass]),
+            "alive": np.concatenate([s.alive, r.alive]),
+        }

@@ -1,0 +1,83 @@
+"""Running the simulation stage for a shot and keeping its output current.
+
+The simulation output is keyed by a hash of the settings it depends on (`Shot.simulation_key`),
+written last into `sim/manifest.json`: a folder without a matching manifest is stale or
+incomplete and is simulated again; render-only changes (spp, camera, light) never re-simulate.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+from ..config import Shot
+from ..io.images import write_text
+from ..io.simframes import (
+    ShotPaths,
+    read_manifest,
+    write_droplets,
+    write_manifest,
+    write_surface_maps,
+    write_trail,
+)
+from .dynamics import Simulation
+from .surface import build_surface
+
+
+def simulation_is_current(shot: Shot, paths: ShotPaths, frames: int) -> bool:
+    manifest = read_manifest(paths)
+    return (
+        manifest is not None
+        and manifest.get("simulation_key") == shot.simulation_key()
+        and manifest.get("frames", 0) >= frames
+    )
+
+
+def simulate_shot(
+    shot: Shot,
+    paths: ShotPaths,
+    frames: int | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> dict:
+    """Simulate `frames` frames (default: the shot's) and write them; returns the manifest."""
+    frames = shot.shot.frames if frames is None else frames
+    key = shot.simulation_key()
+    paths.sim.mkdir(parents=True, exist_ok=True)
+    if paths.manifest.exists():
+        paths.manifest.unlink()  # the folder is incomplete until the new manifest lands
+    write_text(paths.shot_file, shot.to_toml())
+    surface = build_surface(shot.surface)
+    write_surface_maps(paths, surface.maps())
+    sim = Simulation(shot, surface)
+    start = time.perf_counter()
+    work = 0
+    for frame in range(1, frames + 1):
+        if frame > 1:
+            work += sim.step_frame()
+        write_droplets(paths.droplets(frame), **sim.frame_arrays())
+        write_trail(paths.trail(frame), sim.wetness)
+        if progress is not None:
+            progress(frame, frames)
+    manifest = {
+        "simulation_key": key,
+        "frames": frames,
+        "fps": shot.shot.fps,
+        "substeps": shot.shot.substeps,
+        "droplet_substeps": work,
+        "seconds": round(time.perf_counter() - start, 3),
+        "normal_map_shape": list(surface.normal_map.shape),
+        "trail_shape": list(sim.wetness.shape),
+    }
+    # Timing varies run to run; keep it out of the manifest so the sim folder is byte-identical.
+    write_manifest(paths, {k: v for k, v in manifest.items() if k != "seconds"})
+    return manifest
+
+
+def ensure_simulation(
+    shot: Shot, paths: ShotPaths, frames: int, progress: Callable[[int, int], None] | None = None
+) -> bool:
+    """Simulate unless current output for at least `frames` frames exists; True if it simulated."""
+    if simulation_is_current(shot, paths, frames):
+        return False
+    simulate_shot(shot, paths, max(frames, shot.shot.frames), progress)
+    return True

@@ -1,0 +1,87 @@
+"""The wet trail (paper 3.3.1, model.md section 6): capsules stamped into a wetness map.
+
+A droplet of contact radius a moving from P0 to P1 wets the capsule {x : dist(x, P0P1) <= a}.
+Coverage is anti-aliased over one texel; wetness keeps the maximum of all stamps, so stamping
+order never matters (parallel stamping stays deterministic). numpy + numba, no Mitsuba.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+# Segments are rows of (x0, y0, x1, y1, a) in surface metres: x along +u from the left edge,
+# y along +v from the bottom edge, a the contact radius.
+SEGMENT_FIELDS = 5
+STRIPE = 4  # rows per stripe when stamping in parallel
+# numba fast-math for the kernels: reciprocals and fused multiply-adds only, so results stay
+# deterministic (no reassociation, NaN and infinity keep their meaning).
+FASTMATH = {"arcp", "contract"}
+
+
+def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
+    """(rows, cols) of a wetness map with `resolution` texels on the surface's longer side."""
+    longer = max(size)
+    return max(1, round(resolution * size[1] / longer)), max(1, round(resolution * size[0] / longer))
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def stamp_capsules(
+    wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, width: float, height: float, bands: int
+) -> None:
+    """Stamp capsules into `wetness` (rows, cols) in place.
+
+    segments: float64 (n, capacity, 5) rows (x0, y0, x1, y1, a) in metres, of which the first
+    counts[i] of droplet i are used; each droplet's segments chain end to start, the first
+    starting where its disc was stamped whole (a zero-length segment). width, height: the
+    surface size in metres. Rows are dealt to `bands` threads in interleaved stripes, so each
+    texel has exactly one writer and the work stays balanced wherever the droplets are.
+    """
+    rows, cols = wetness.shape
+    tw = width / cols
+    th = height / rows
+    texel = 0.5 * (tw + th)
+    inv_texel = 1.0 / texel
+    for band in numba.prange(bands):
+        for i in range(segments.shape[0]):
+            for k in range(counts[i]):
+                x0, y0 = segments[i, k, 0], segments[i, k, 1]
+                x1, y1, a = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
+                reach = a + 0.5 * texel  # coverage fades to zero half a texel outside the contact line
+                sx = x1 - x0
+                sy = y1 - y0
+                length2 = sx * sx + sy * sy
+                inv_length2 = 1.0 / length2 if length2 > 0.0 else 0.0
+                # A droplet's segments chain (the first starts at its initial spot), so the disc
+                # around (x0, y0) is already stamped, identically: only the half capsule ahead
+                # of it is new, and its box is up to a third smaller than the whole capsule's.
+                side_x = reach
+                side_y = reach
+                if length2 > 0.0:
+                    inv_length = math.sqrt(inv_length2)
+                    side_x = abs(sy) * inv_length * reach
+                    side_y = abs(sx) * inv_length * reach
+                x_lo = min(x0 - side_x, x1 - reach)
+                x_hi = max(x0 + side_x, x1 + reach)
+                y_lo = min(y0 - side_y, y1 - reach)
+                y_hi = max(y0 + side_y, y1 + reach)
+                # y runs up the slope, rows run down the image.
+                r0 = max(0, int(math.floor((height - y_hi) / th)))
+                r1 = min(rows - 1, int(math.floor((height - y_lo) / th)))
+                c0 = max(0, int(math.floor(x_lo / tw)))
+                c1 = min(cols - 1, int(math.floor(x_hi / tw)))
+                for r in range(r0, r1 + 1):
+                    if (r // STRIPE) % bands != band:
+                        continue
+                    qy = height - (r + 0.5) * th - y0
+                    for c in range(c0, c1 + 1):
+                        qx = (c + 0.5) * tw - x0
+                        # Distance from the texel centre to the segment.
+                        t = min(1.0, max(0.0, (qx * sx + qy * sy) * inv_length2))
+                        ex = qx - t * sx
+                        ey = qy - t * sy
+                        # Branch-free (cheaper than testing first); max() keeps stamping order-independent.
+                        cover = min(1.0, max(0.0, (a - math.sqrt(ex * ex + ey * ey)) * inv_texel + 0.5))
+                        wetness[r, c] = max(wetness[r, c], cover)

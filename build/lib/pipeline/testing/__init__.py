@@ -1,0 +1,1 @@
+"""Test support shared by `tests/` and `droplets refs`: image-comparison statistics and cases."""

@@ -1,0 +1,114 @@
+"""The import rule the package rests on (README "Layout"): the simulation output on disk is the
+only contract between the stages.
+
+- `pipeline.io` is a leaf: it imports nothing else of the pipeline, and never Mitsuba.
+- `pipeline.sim`, `pipeline.config` and `pipeline.geometry` import no Mitsuba or Dr.Jit and
+  nothing from `pipeline.render`.
+- `pipeline.render` imports nothing from `pipeline.sim`: it reads the simulation through `io`.
+- No stage imports the test support, the benchmarks or the CLI.
+
+Imports are read from the source with `ast`, function-level (lazy) imports included.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+PACKAGE = Path(__file__).resolve().parents[1] / "pipeline"
+JIT = ("mitsuba", "drjit")
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imported_modules(source: str, module: str, is_package: bool = False) -> set[str]:
+    """Absolute names of every module `source` (the code of `module`) imports, anywhere in it."""
+    package = module if is_package else module.rpartition(".")[0]
+    found: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                prefix = ".".join(base)
+                target = f"{prefix}.{node.module}" if node.module else prefix
+            else:
+                target = node.module or ""
+            found.add(target)
+            # `from . import x` may import a submodule x.
+            found.update(f"{target}.{alias.name}" for alias in node.names)
+    return found
+
+
+def violations(module: str, imports: set[str]) -> list[str]:
+    """The rule, as a function of one module's imports (so the test can show it fails)."""
+
+    def within(name: str, *packages: str) -> bool:
+        return any(name == p or name.startswith(p + ".") for p in packages)
+
+    bad = []
+    for name in sorted(imports):
+        if within(module, "pipeline.io") and within(name, "pipeline") and not within(name, "pipeline.io"):
+            bad.append(f"{module} (a leaf) imports {name}")
+        if within(module, "pipeline.io", "pipeline.sim", "pipeline.config", "pipeline.geometry"):
+            if within(name, *JIT):
+                bad.append(f"{module} imports {name}")
+            if within(name, "pipeline.render"):
+                bad.append(f"{module} imports the render stage ({name})")
+        if within(module, "pipeline.render") and within(name, "pipeline.sim"):
+            bad.append(f"{module} imports the simulation ({name}); read it through pipeline.io")
+        if within(module, "pipeline.io", "pipeline.sim", "pipeline.render", "pipeline.config", "pipeline.geometry"):
+            if within(name, "pipeline.testing", "pipeline.bench", "pipeline.cli"):
+                bad.append(f"{module} imports {name}")
+    return bad
+
+
+def package_modules() -> list[Path]:
+    return sorted(PACKAGE.rglob("*.py"))
+
+
+def test_the_package_keeps_the_import_rule():
+    problems = []
+    for path in package_modules():
+        module = module_name(path)
+        imports = imported_modules(path.read_text(), module, path.name == "__init__.py")
+        problems += violations(module, imports)
+    assert not problems, "\n".join(problems)
+
+
+@pytest.mark.parametrize(
+    ("module", "source"),
+    [
+        ("pipeline.sim.dynamics", "import mitsuba as mi"),
+        ("pipeline.sim.trail", "def f():\n    from ..render.scene import scene_dict\n"),
+        ("pipeline.render.scene", "from ..sim.surface import build_surface"),
+        ("pipeline.io.images", "from ..config import Shot"),
+        ("pipeline.render.loop", "from pipeline.testing import refcases"),
+    ],
+)
+def test_the_rule_check_catches_a_crossing(module, source):
+    assert violations(module, imported_modules(source, module))
+
+
+@pytest.mark.slow
+def test_simulating_never_loads_mitsuba(tmp_path):
+    """At run time too: a whole `droplets simulate` and `preview` leave Mitsuba unimported."""
+    shot = tmp_path / "s.toml"
+    shot.write_text('[shot]\nname = "s"\nframes = 3\n[surface]\ntexture = "sine"\n[droplets]\ncount = 4\n')
+    code = (
+        "import sys\nfrom pipeline.cli import main\n"
+        f"assert main(['simulate', {str(shot)!r}, '--out', {str(tmp_path / 'o')!r}]) == 0\n"
+        f"assert main(['preview', {str(shot)!r}, '--out', {str(tmp_path / 'o')!r}]) == 0\n"
+        "loaded = sorted(m for m in sys.modules if m.split('.')[0] in ('mitsuba', 'drjit'))\n"
+        "assert not loaded, loaded\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
