@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -11,15 +12,48 @@ from pathlib import Path
 from typing import Any
 
 from . import __version__
-from .config import InputError, Shot, load_shot
+from .config import MAX_RESOLUTION, InputError, Shot, load_shot
 from .io.simframes import ShotPaths, read_manifest, shot_paths
 
 
 def _positive_int(text: str) -> int:
-    value = int(text)
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
     return value
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line like every other error (option and reason)."""
+
+    def error(self, message: str):  # noqa: D401 - argparse's signature
+        self.exit(2, f"droplets: error: {message} (see `{self.prog} --help`)\n")
+
+
+def check_resources(shot: Shot, out: ShotPaths, frames: int | None = None, render: bool = False) -> None:
+    """Refuse up front what this machine cannot hold (memory, disk), naming the keys to lower."""
+    from .resources import MAX_LANES_PER_PASS, check_disk, check_memory, render_estimate, simulation_estimate
+
+    check_memory(simulation_estimate(shot), "simulate")
+    check_disk(shot, out.root, frames)
+    if render:
+        check_memory(render_estimate(shot, MAX_LANES_PER_PASS), "render")
+
+
+def writable_output(paths: ShotPaths) -> ShotPaths:
+    """Refuse an output folder that cannot be one, before anything is simulated or rendered."""
+    root = paths.root
+    for folder in (root, *root.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                raise InputError(f"--out {root}: {folder} is a file, not a folder")
+            if not os.access(folder, os.W_OK | os.X_OK):
+                raise InputError(f"--out {root}: {folder} is not writable")
+            break
+    return paths
 
 
 def _progress_bar(desc: str) -> Callable[[int, int], None]:
@@ -83,6 +117,8 @@ def parse_resolution(text: str) -> tuple[int, int]:
         size = (0, 0)
     if not sep or min(size) < 1:
         raise InputError(f"--resolution: cannot read {text!r} (expected WIDTHxHEIGHT, e.g. 640x360)")
+    if max(size) > MAX_RESOLUTION:
+        raise InputError(f"--resolution: {text} is larger than {MAX_RESOLUTION} pixels on a side")
     return size
 
 
@@ -107,7 +143,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from .sim.stage import simulate_shot
 
     shot = load_shot(args.shot)
-    paths = shot_paths(shot.shot.name, args.out)
+    paths = writable_output(shot_paths(shot.shot.name, args.out))
+    check_resources(shot, paths, frames=args.frames)
     manifest = simulate_shot(shot, paths, args.frames, _progress_bar(f"simulate {shot.shot.name}"))
     rate = manifest["droplet_substeps"] / max(manifest["seconds"], 1e-9)
     print(
@@ -122,7 +159,8 @@ def cmd_preview(args: argparse.Namespace) -> int:
     from .sim.stage import ensure_simulation
 
     shot = load_shot(args.shot)
-    paths = shot_paths(shot.shot.name, args.out)
+    paths = writable_output(shot_paths(shot.shot.name, args.out))
+    check_resources(shot, paths)
     ensure_simulation(shot, paths, shot.shot.frames, _progress_bar(f"simulate {shot.shot.name}"))
     for written in write_preview(shot, paths):
         print(written)
@@ -206,8 +244,8 @@ def _render_overrides(shot: Shot, args: argparse.Namespace) -> Shot:
         return shot.with_overrides("render", **overrides)
     except ValidationError as exc:
         err = exc.errors()[0]
-        key = str(err["loc"][0]) if err["loc"] else "render"
-        raise InputError(f"--{key}: {err['msg']}") from None
+        key = str(err["loc"][1]) if len(err["loc"]) > 1 else "render"
+        raise InputError(f"--{key}: {err['input']!r}: {err['msg'].removeprefix('Value error, ')}") from None
 
 
 def _simulation_folder(folder: Path, label: str) -> ShotPaths:
@@ -235,12 +273,13 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
     if given.is_dir():
         sim = _simulation_folder(given, str(given))
         shot = _render_overrides(load_shot(sim.shot_file, texture_required=False), args)
-        out = ShotPaths(Path(args.out)) if args.out is not None else sim
+        out = writable_output(ShotPaths(Path(args.out)) if args.out is not None else sim)
     else:
         shot = _render_overrides(load_shot(given), args)
-        out = shot_paths(shot.shot.name, args.out)
+        out = writable_output(shot_paths(shot.shot.name, args.out))
         sim = _simulation_folder(args.sim, f"--sim {args.sim}") if args.sim is not None else out
     frames = parse_frames(args.frames, shot.shot.frames)
+    check_resources(shot, out, render=True)
     variant = choose_variant(shot.render.variant)
     if not given.is_dir() and args.sim is None:
         ensure_simulation(shot, sim, max(frames), progress)
@@ -283,7 +322,7 @@ def cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="droplets",
         description="Water droplets running down structured surfaces: simulate, preview, render.",
     )
@@ -353,3 +392,8 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `droplets keys | head`: the reader left, nothing is wrong
         sys.stderr.close()
         return 0
+    except OSError as exc:  # a full or read-only disk mid-run: frames written so far stay valid
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"droplets: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
+

@@ -7,17 +7,22 @@ has a unit and a default; the resolved shot (all defaults filled in) is what the
 
 from __future__ import annotations
 
+import datetime
 import difflib
 import hashlib
 import json
+import math
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
+import numpy as np
 import tomli_w
 import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from .io.images import read_image
+from .errors import InputError
+from .geometry import surface_frame
+from .io.images import ImageError, read_image
 
 BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
 
@@ -25,30 +30,35 @@ BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
 SIMULATION_VERSION = 1
 
 
-class InputError(ValueError):
-    """Bad input from the user (a file, a key, an option): the CLI prints it and exits 2."""
-
-
 class ShotError(InputError):
     """A shot file that cannot be used; the message is one line: file, key, reason."""
 
 
 class _Section(BaseModel):
-    # strict: no silent "48" -> 48 or true -> 1 coercion; frozen: stages cannot mutate the shot.
-    model_config = ConfigDict(extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True)
+    # strict: no silent "48" -> 48 or true -> 1 coercion; frozen: stages cannot mutate the shot;
+    # TOML's nan and inf are refused everywhere: no key has a use for them.
+    model_config = ConfigDict(
+        extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True, allow_inf_nan=False
+    )
 
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 UnitInterval = Annotated[float, Field(ge=0, le=1)]
-Vec3 = tuple[float, float, float]
+# World coordinates and directions: a scene within 10 km of the origin (float32 in the renderer
+# keeps millimetres there).
+Coordinate = Annotated[float, Field(ge=-1e4, le=1e4)]
+Vec3 = tuple[Coordinate, Coordinate, Coordinate]
+# The longest name a file system takes is 255 bytes; frames add ".FFFF.exr" and a temporary prefix.
+NAME_MAX = 100
 
 
 class ShotSection(_Section):
-    name: str = Field("shot", min_length=1, pattern=r"^[A-Za-z0-9_.-]+$")
-    """Shot name: names the output folder and the frames (letters, digits, `_ . -`)."""
+    name: str = Field("shot", min_length=1, max_length=NAME_MAX, pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+    """Shot name: names the output folder and the frames (letters, digits, `_ . -`, starting with a
+    letter or digit, at most 100 characters)."""
     frames: int = Field(48, ge=1, le=100_000)
     """Number of frames to simulate and render."""
-    fps: float = Field(24.0, gt=0, le=1000)
+    fps: float = Field(24.0, ge=1, le=1000)
     """Frames per second (frame f shows time (f - 1) / fps)."""
     seed: int = Field(0, ge=0, lt=2**63)
     """Seed of every random choice (initial droplets); same seed, same output."""
@@ -59,7 +69,7 @@ class ShotSection(_Section):
 class SurfaceSection(_Section):
     texture: str = "brick"
     """Built-in name (brick, gravel, grass, flat, sine) or an image path relative to the shot file."""
-    size: tuple[PositiveFloat, PositiveFloat] = (0.4, 0.4)
+    size: tuple[Annotated[float, Field(ge=0.001, le=100)], Annotated[float, Field(ge=0.001, le=100)]] = (0.4, 0.4)
     """[W, H] of the surface in metres (W across, H up the slope)."""
     tilt: float = Field(90.0, ge=0, le=90)
     """Degrees from horizontal: 0 = floor, 90 = wall."""
@@ -67,7 +77,7 @@ class SurfaceSection(_Section):
     """Height of the bumps in metres per unit of luminance."""
     blur: float = Field(0.0, ge=0, le=64)
     """Gaussian blur of the height field, sigma in texels (0 = none)."""
-    sine_period: PositiveFloat = 0.02
+    sine_period: float = Field(0.02, ge=1e-4, le=100)
     """Period in metres of the ridges of the built-in `sine` texture."""
     resolution: int = Field(512, ge=8, le=8192)
     """Texels on the longer side of the built-in `flat` and `sine` textures."""
@@ -76,8 +86,11 @@ class SurfaceSection(_Section):
 class DropletsSection(_Section):
     count: int = Field(30, ge=0, le=10_000_000)
     """Droplets present at the start."""
-    radius: tuple[PositiveFloat, PositiveFloat] = (0.0015, 0.004)
-    """[min, max] contact radius a in metres, drawn uniformly."""
+    radius: tuple[Annotated[float, Field(ge=1e-5, le=0.05)], Annotated[float, Field(ge=1e-5, le=0.05)]] = (
+        0.0015,
+        0.004,
+    )
+    """[min, max] contact radius a in metres, drawn uniformly (10 um to 5 cm)."""
     contact_angle: float = Field(70.0, gt=0, lt=180)
     """Contact angle theta in degrees (water on glass 20-50, on stone or paint 60-90)."""
     region: tuple[tuple[UnitInterval, UnitInterval], tuple[UnitInterval, UnitInterval]] = (
@@ -101,16 +114,20 @@ class DropletsSection(_Section):
 class PhysicsSection(_Section):
     model: Literal["jonsson-hast"] = "jonsson-hast"
     """Dynamics model; `jonsson-hast` is the paper's (model.md section 3)."""
-    affinity: float = Field(3.0e-5, ge=0)
+    affinity: float = Field(3.0e-5, ge=0, le=1)
     """Resistance alpha in newtons (eq. 1): droplets whose driving force |d| is below it stay put."""
-    max_speed: PositiveFloat = 0.1
+    max_speed: float = Field(0.1, gt=0, le=100)
     """Speed cap in m/s (paper 3.3)."""
     bump_epsilon: float = Field(0.02, ge=0, lt=1)
     """Bumpiness threshold: a point is bumpy where N . N' < 1 - epsilon (eq. 9)."""
     bumpy_speed_factor: float = Field(0.4, gt=0, le=1)
     """On bumpy points the speed cap is max_speed times this factor."""
-    gravity: Vec3 = (0.0, 0.0, -9.81)
-    """Gravity in m/s^2, world coordinates, Z up."""
+    gravity: tuple[
+        Annotated[float, Field(ge=-1000, le=1000)],
+        Annotated[float, Field(ge=-1000, le=1000)],
+        Annotated[float, Field(ge=-1000, le=1000)],
+    ] = (0.0, 0.0, -9.81)
+    """Gravity in m/s^2, world coordinates, Z up (each component within +-1000)."""
 
 
 class TrailSection(_Section):
@@ -124,13 +141,15 @@ class TrailSection(_Section):
     """Fraction by which a fully wet surface darkens its base colour."""
 
 
+MAX_RESOLUTION = 16384
+"""Frames are at most this many pixels on a side (a 16384^2 frame's film alone is 4 GiB)."""
+Pixels = Annotated[int, Field(ge=1, le=MAX_RESOLUTION)]
+
+
 class RenderSection(_Section):
     spp: int = Field(64, ge=1, le=1_000_000)
     """Samples per pixel."""
-    resolution: tuple[Annotated[int, Field(ge=1, le=16384)], Annotated[int, Field(ge=1, le=16384)]] = (
-        640,
-        360,
-    )
+    resolution: tuple[Pixels, Pixels] = (640, 360)
     """[width, height] of the frames in pixels."""
     variant: Literal["auto", "cuda", "llvm", "scalar"] = "auto"
     """Mitsuba variant: auto picks cuda, else llvm (if libLLVM is usable), else scalar."""
@@ -157,9 +176,9 @@ class CameraSection(_Section):
     """Horizontal field of view in degrees."""
     framing: Literal["fit", "fill"] = "fit"
     """Default camera (no position): `fit` shows the whole surface, `fill` crops it to fill the frame."""
-    aperture: PositiveFloat | None = None
+    aperture: Annotated[float, Field(gt=0, le=1)] | None = None
     """Lens aperture radius in metres; with focus_distance makes a thin-lens (defocus) camera."""
-    focus_distance: PositiveFloat | None = None
+    focus_distance: Annotated[float, Field(gt=0, le=1e4)] | None = None
     """Distance in metres to the plane in focus (thin lens)."""
 
     @model_validator(mode="after")
@@ -172,12 +191,12 @@ class CameraSection(_Section):
 class LightSection(_Section):
     type: Literal["studio", "sunsky", "envmap", "constant"] = "studio"
     """studio: a large window light plus a dim sky; sunsky; envmap (an image); constant."""
-    radiance: float = Field(1.0, ge=0)
+    radiance: float = Field(1.0, ge=0, le=1e6)
     """Scale of the light, 1 = a normally exposed frame (studio: window radiance / 5; constant: its
     radiance; envmap: scale of the image; sunsky: scale of sun and sky, 1 = twice Mitsuba's units)."""
-    environment: float = Field(0.15, ge=0)
+    environment: float = Field(0.15, ge=0, le=1e6)
     """studio: radiance of the dim uniform environment around the window."""
-    window_size: tuple[PositiveFloat, PositiveFloat] = (0.6, 0.8)
+    window_size: tuple[Annotated[float, Field(gt=0, le=100)], Annotated[float, Field(gt=0, le=100)]] = (0.6, 0.8)
     """studio: [width, height] of the window light in metres."""
     window_position: Vec3 | None = None
     """studio: window centre in metres; default: up and to the side of the camera."""
@@ -191,7 +210,9 @@ class LightSection(_Section):
     """sunsky: degrees east."""
     timezone: float = Field(1.0, ge=-12, le=14)
     """sunsky: hours from UTC."""
-    date: tuple[int, int, int] = (2026, 6, 21)
+    date: tuple[
+        Annotated[int, Field(ge=1900, le=2100)], Annotated[int, Field(ge=1, le=12)], Annotated[int, Field(ge=1, le=31)]
+    ] = (2026, 6, 21)
     """sunsky: [year, month, day]."""
     hour: float = Field(15.0, ge=0, lt=24)
     """sunsky: local time in hours."""
@@ -200,15 +221,21 @@ class LightSection(_Section):
     facing: float = Field(180.0, ge=0, lt=360)
     """sunsky with time and place: compass direction in degrees (0 north, 90 east) the surface's
     outward normal faces; 180 = south, sunlit around midday in the northern hemisphere."""
-    sun_scale: float = Field(1.0, ge=0)
+    sun_scale: float = Field(1.0, ge=0, le=1e6)
     """sunsky: scale of the sun relative to the sky (0 = sky only)."""
-    fill: float = Field(0.0, ge=0)
+    fill: float = Field(0.0, ge=0, le=1e6)
     """sunsky: radiance of a window fill light placed like the studio window (0 = none)."""
 
     @model_validator(mode="after")
-    def _envmap_path(self) -> LightSection:
+    def _consistent(self) -> LightSection:
         if self.type == "envmap" and not self.envmap:
             raise ValueError("envmap: type = 'envmap' needs an image path")
+        if self.sun_direction is not None and math.hypot(*self.sun_direction) < 1e-6:
+            raise ValueError("sun_direction: is zero (it points towards the sun)")
+        try:
+            datetime.date(*self.date)
+        except ValueError as exc:
+            raise ValueError(f"date: {list(self.date)} is not a calendar date ({exc})") from None
         return self
 
 
@@ -223,6 +250,28 @@ class Shot(_Section):
     render: RenderSection = RenderSection()
     camera: CameraSection = CameraSection()
     light: LightSection = LightSection()
+
+    @model_validator(mode="after")
+    def _views(self) -> Shot:
+        """What each section allows alone but the scene cannot be built from (checked here so that
+        `droplets check` catches everything `render` would trip on)."""
+        _, v_axis, _ = surface_frame(self.surface.tilt)
+        cam = self.camera
+        target = cam.target if cam.target is not None else (0.0, 0.0, 0.0)
+        up = cam.up if cam.up is not None else v_axis
+        if math.hypot(*up) < 1e-9:
+            raise ValueError("camera.up: is zero")
+        if cam.position is not None:
+            view = [t - p for t, p in zip(target, cam.position)]
+            if math.hypot(*view) < 1e-6:
+                raise ValueError("camera.position: equals the target (the camera looks nowhere)")
+            cross = _cross(view, up)
+            if math.hypot(*cross) < 1e-6 * math.hypot(*view) * math.hypot(*up):
+                raise ValueError("camera.up: is parallel to the viewing direction (the image has no up)")
+        window = self.light.window_position
+        if window is not None and math.dist(window, target) < 1e-3:
+            raise ValueError("light.window_position: is at the camera target (the window must face it from afar)")
+        return self
 
     # --- derived quantities, used by several stages -----------------------------------------
     @property
@@ -263,6 +312,10 @@ class Shot(_Section):
 
 
 _SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "trail")
+
+
+def _cross(a: Any, b: Any) -> tuple[float, float, float]:
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def _drop_none(value: Any) -> Any:
@@ -345,33 +398,54 @@ def load_shot(path: str | Path, texture_required: bool = True) -> Shot:
 
 
 def _safe_name(stem: str) -> str:
-    cleaned = "".join(c if c.isalnum() or c in "_.-" else "_" for c in stem)
-    return cleaned or "shot"
+    """A valid shot name from a file name: other characters become `_`, at most NAME_MAX long."""
+    cleaned = "".join(c if c.isascii() and (c.isalnum() or c in "_.-") else "_" for c in stem)[:NAME_MAX]
+    return cleaned if cleaned[:1].isalnum() else ("shot" + cleaned)[:NAME_MAX]
 
 
 def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Shot:
     """Make file paths absolute (relative to the shot file) and check that they can be read."""
     base = path.resolve().parent
     if shot.texture_path() is not None:
-        tex = (base / shot.surface.texture).resolve()
+        tex = _resolve(base / shot.surface.texture, path, "surface.texture")
         if texture_required:
-            _check_image(read_image, tex, path, "surface.texture")
+            _check_image(tex, path, "surface.texture")
         shot = shot.with_overrides("surface", texture=str(tex))
     if shot.light.envmap:
-        env = (base / shot.light.envmap).resolve()
-        _check_image(read_image, env, path, "light.envmap")
+        env = _resolve(base / shot.light.envmap, path, "light.envmap")
+        _check_image(env, path, "light.envmap")
         shot = shot.with_overrides("light", envmap=str(env))
     return shot
 
 
-def _check_image(reader: Any, image: Path, shot_path: Path, key: str) -> None:
-    if not image.is_file():
+def _resolve(image: Path, shot_path: Path, key: str) -> Path:
+    try:
+        return image.resolve(strict=False)
+    except (OSError, RuntimeError) as exc:  # RuntimeError: a symlink loop (Python < 3.13)
+        raise ShotError(f"{shot_path}: {key}: cannot resolve {image}: {exc}") from None
+
+
+def _check_image(image: Path, shot_path: Path, key: str) -> None:
+    try:
+        found = image.is_file()
+    except OSError as exc:
+        raise ShotError(f"{shot_path}: {key}: cannot open {image}: {exc.strerror or exc}") from None
+    if not found:
         raise ShotError(f"{shot_path}: {key}: file not found: {image}")
     try:
-        reader(image)
-    except Exception as exc:  # any decoder failure means the same thing to the user
+        pixels = read_image(image)
+    except ImageError as exc:
+        raise ShotError(f"{shot_path}: {key}: {image}: {exc}") from None
+    except Exception as exc:  # any other decoder failure means the same thing to the user
         first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise ShotError(f"{shot_path}: {key}: cannot read image {image}: {first_line}") from None
+    rows, cols = pixels.shape[:2]
+    if min(rows, cols) < 2:
+        raise ShotError(f"{shot_path}: {key}: {image} is {cols}x{rows} pixels; at least 2x2 are needed")
+    if not np.isfinite(pixels).all():
+        raise ShotError(f"{shot_path}: {key}: {image} has NaN or infinite pixels")
+    if (pixels < 0).any():
+        raise ShotError(f"{shot_path}: {key}: {image} has negative pixels (colours and radiance are >= 0)")
 
 
 def key_reference() -> str:

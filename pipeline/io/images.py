@@ -59,6 +59,21 @@ def write_exr(
             exr.write(str(tmp))
 
 
+# Images larger than this on either side are refused before decoding: a 16384^2 RGB float32
+# texture is already 3 GiB in memory.
+MAX_IMAGE_SIDE = 16384
+
+
+class ImageError(ValueError):
+    """An image file that cannot be used; the message is the reason, in plain words."""
+
+
+def read_exr_header(path: Path) -> dict[str, Any]:
+    """The header of an EXR (its first part), without reading the pixels."""
+    with OpenEXR.File(str(path), header_only=True) as exr:
+        return dict(exr.header())
+
+
 def read_exr(path: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     """All channels (as the file groups them, e.g. 'RGB' or 'Y') and the header of an EXR."""
     with OpenEXR.File(str(path), separate_channels=False) as exr:
@@ -88,11 +103,25 @@ def read_image(path: str | Path) -> np.ndarray:
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".exr":
+        header = _exr_header_or_error(path)
+        kind = str(header.get("type", ""))
+        if "deep" in kind.lower():
+            raise ImageError("a deep EXR (samples per pixel vary) is not an image; flatten it first")
+        width, height = _exr_size(header)
+        _check_size(width, height)
         return read_exr_rgb(path)
     import imageio.v3 as iio
+    from PIL import Image
 
     if suffix == ".hdr":
-        raise ValueError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
+        raise ImageError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
+    try:
+        with Image.open(path) as probe:  # reads the header only
+            _check_size(*probe.size)
+    except ImageError:
+        raise
+    except Exception as exc:
+        raise ImageError(f"not an image Pillow can read (PNG, JPEG, TIFF): {type(exc).__name__}") from None
     # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit.
     data = np.asarray(iio.imread(path, plugin="pillow"))
     if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
@@ -100,7 +129,7 @@ def read_image(path: str | Path) -> np.ndarray:
     if data.ndim == 2:
         data = data[..., None]
     if data.ndim != 3 or data.shape[2] not in (1, 3):
-        raise ValueError(f"unsupported image shape {data.shape}")
+        raise ImageError(f"unsupported image layout {data.shape} (expected grey, RGB or RGBA)")
     if data.shape[2] == 1:
         data = np.repeat(data, 3, axis=2)
     if np.issubdtype(data.dtype, np.integer):
@@ -109,6 +138,27 @@ def read_image(path: str | Path) -> np.ndarray:
     else:  # float data in a non-HDR container: assume it is encoded like the 8-bit case
         linear = colour.cctf_decoding(np.clip(data, 0, 1), function="sRGB")
     return np.ascontiguousarray(linear, dtype=np.float32)
+
+
+def _check_size(width: int, height: int) -> None:
+    if max(width, height) > MAX_IMAGE_SIDE:
+        raise ImageError(f"is {width}x{height} pixels, larger than the limit of {MAX_IMAGE_SIDE} on a side")
+
+
+def _exr_header_or_error(path: Path) -> dict[str, Any]:
+    try:
+        return read_exr_header(path)
+    except Exception as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else "corrupt"
+        raise ImageError(f"not a readable OpenEXR file ({reason})") from None
+
+
+def _exr_size(header: dict[str, Any]) -> tuple[int, int]:
+    window = header.get("dataWindow")
+    if window is None:
+        return 0, 0
+    (x0, y0), (x1, y1) = (np.asarray(c).tolist() for c in window)
+    return int(x1 - x0 + 1), int(y1 - y0 + 1)
 
 
 # --- 8-bit previews ------------------------------------------------------------------------
