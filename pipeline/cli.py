@@ -13,7 +13,7 @@ from typing import Any
 
 from . import __version__
 from .config import MAX_RESOLUTION, InputError, Shot, load_shot
-from .io.simframes import ShotPaths, read_manifest, shot_paths
+from .io.simframes import ShotPaths, check_simulation_files, read_manifest, shot_paths
 
 
 def _positive_int(text: str) -> int:
@@ -56,6 +56,15 @@ def writable_output(paths: ShotPaths) -> ShotPaths:
     return paths
 
 
+# Bars still drawing; an error closes them first, so its message starts on a line of its own.
+_OPEN_BARS: list[Any] = []
+
+
+def _close_bars() -> None:
+    while _OPEN_BARS:
+        _OPEN_BARS.pop().close()
+
+
 def _progress_bar(desc: str) -> Callable[[int, int], None]:
     """A (done, total) callback drawing a tqdm bar on stderr: frames, seconds per frame (always
     s/frame, however fast), elapsed and time left."""
@@ -74,12 +83,14 @@ def _progress_bar(desc: str) -> Callable[[int, int], None]:
                 bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} frames [{elapsed}<{remaining}{postfix}]",
             )
             state["start"] = time.perf_counter()
+            _OPEN_BARS.append(state["bar"])
         bar = state["bar"]
         if done > bar.n:
             bar.set_postfix_str(f"{(time.perf_counter() - state['start']) / done:.2f} s/frame", refresh=False)
         bar.update(done - bar.n)
         if done >= total:
             bar.close()
+            _OPEN_BARS.remove(bar)
 
     return update
 
@@ -289,6 +300,7 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
         raise InputError(f"--sim {args.sim}: simulated from other settings than {given} (simulate it again)")
     if manifest.get("frames", 0) < max(frames):
         raise InputError(f"{sim.sim}: has {manifest.get('frames', 0)} frames, frame {max(frames)} asked for")
+    check_simulation_files(sim, manifest["frames"])
     return RenderJob(shot, frames, variant, sim, out)
 
 
@@ -304,6 +316,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     print(
         f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
         f"({per_frame:.2f} s/frame, {job.variant}), {len(result.skipped)} already there"
+        + (f", {len(result.stale)} made from other settings rendered again" if result.stale else "")
     )
     if result.contact_sheet is not None:
         print(result.contact_sheet)
@@ -384,16 +397,20 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.func(args)
     except InputError as exc:
+        _close_bars()
         print(f"droplets: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        _close_bars()
         print("droplets: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `droplets keys | head`: the reader left, nothing is wrong
         sys.stderr.close()
         return 0
     except OSError as exc:  # a full or read-only disk mid-run: frames written so far stay valid
+        _close_bars()
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"droplets: error: {where}{exc.strerror or exc}", file=sys.stderr)
         return 1
-
+    finally:
+        _OPEN_BARS.clear()

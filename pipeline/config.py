@@ -28,6 +28,8 @@ BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
 
 # Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
 SIMULATION_VERSION = 1
+# Bumped whenever the render's output for the same settings changes, so old frames are redone.
+RENDER_VERSION = 1
 
 
 class ShotError(InputError):
@@ -304,6 +306,18 @@ class Shot(_Section):
         blob = json.dumps(data, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
+    def render_key(self, simulation_key: str) -> str:
+        """Hash of everything a rendered frame depends on: its simulation (by that simulation's
+        key) and the render, camera and light settings. The Mitsuba variant is left out: it is
+        where a frame was made, recorded in its header, not what it shows."""
+        data = {k: v for k, v in self.model_dump(mode="json").items() if k in ("render", "camera", "light")}
+        data["render"] = {k: v for k, v in data["render"].items() if k != "variant"}
+        data["simulation_key"] = simulation_key
+        data["version"] = RENDER_VERSION
+        if self.light.envmap:
+            data["envmap_sha256"] = _sha256_or_none(Path(self.light.envmap))
+        return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
+
     def with_overrides(self, section: str, **values: Any) -> Shot:
         """A copy with some keys of one section replaced, validated like the file was."""
         merged = self.model_dump(mode="python")
@@ -312,6 +326,13 @@ class Shot(_Section):
 
 
 _SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "trail")
+
+
+def _sha256_or_none(path: Path) -> str | None:
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    except OSError:
+        return None
 
 
 def _cross(a: Any, b: Any) -> tuple[float, float, float]:

@@ -1,7 +1,7 @@
 """The import rule the package rests on (README "Layout"): the simulation output on disk is the
 only contract between the stages.
 
-- `pipeline.io` is a leaf: it imports nothing else of the pipeline, and never Mitsuba.
+- `pipeline.io` is a leaf: it imports nothing else of the pipeline (but the error type), and never Mitsuba.
 - `pipeline.sim`, `pipeline.config` and `pipeline.geometry` import no Mitsuba or Dr.Jit and
   nothing from `pipeline.render`.
 - `pipeline.render` imports nothing from `pipeline.sim`: it reads the simulation through `io`.
@@ -56,7 +56,8 @@ def violations(module: str, imports: set[str]) -> list[str]:
 
     bad = []
     for name in sorted(imports):
-        if within(module, "pipeline.io") and within(name, "pipeline") and not within(name, "pipeline.io"):
+        leaf_ok = within(name, "pipeline.io", "pipeline.errors")
+        if within(module, "pipeline.io") and within(name, "pipeline") and not leaf_ok:
             bad.append(f"{module} (a leaf) imports {name}")
         if within(module, "pipeline.io", "pipeline.sim", "pipeline.config", "pipeline.geometry"):
             if within(name, *JIT):

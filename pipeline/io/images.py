@@ -116,14 +116,23 @@ def read_image(path: str | Path) -> np.ndarray:
     if suffix == ".hdr":
         raise ImageError("Radiance .hdr is not read here; convert it to EXR (oiiotool in.hdr -o out.exr)")
     try:
-        with Image.open(path) as probe:  # reads the header only
-            _check_size(*probe.size)
+        # Header only. Pillow's own bomb guard would refuse below our limit, with its jargon.
+        limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None
+        try:
+            with Image.open(path) as probe:
+                _check_size(*probe.size)
+        finally:
+            Image.MAX_IMAGE_PIXELS = limit
     except ImageError:
         raise
     except Exception as exc:
         raise ImageError(f"not an image Pillow can read (PNG, JPEG, TIFF): {type(exc).__name__}") from None
-    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit.
-    data = np.asarray(iio.imread(path, plugin="pillow"))
+    # Pillow reads PNG, JPEG and TIFF, 8 and 16 bit (sizes already checked above).
+    limit, Image.MAX_IMAGE_PIXELS = Image.MAX_IMAGE_PIXELS, None
+    try:
+        data = np.asarray(iio.imread(path, plugin="pillow"))
+    finally:
+        Image.MAX_IMAGE_PIXELS = limit
     if data.ndim == 3 and data.shape[2] in (2, 4):  # drop alpha
         data = data[..., :-1]
     if data.ndim == 2:

@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .images import atomic_path, read_exr, read_exr_rgb, write_exr, write_json
+from ..errors import InputError
+from .images import atomic_path, read_exr, read_exr_header, read_exr_rgb, write_exr, write_json
 
 FRAME_DIGITS = 4
 DROPLET_FIELDS = ("id", "uv", "position", "velocity", "radius", "mass", "alive")
@@ -62,6 +63,18 @@ class ShotPaths:
         return self.frames / f"{name}.{frame:0{FRAME_DIGITS}d}.{suffix}"
 
 
+class SimulationFileError(InputError):
+    """A file of a simulation folder is missing or damaged (a killed copy, a full disk)."""
+
+
+def _damaged(path: Path, exc: BaseException) -> SimulationFileError:
+    reason = (str(exc).splitlines() or [type(exc).__name__])[0]
+    return SimulationFileError(
+        f"{path}: cannot read this simulation file ({reason}); simulate the shot again "
+        f"(`droplets simulate SHOT`, or delete {path.parent} and render)"
+    )
+
+
 def shot_paths(name: str, out: str | Path | None = None) -> ShotPaths:
     """`--out DIR` when given, else outputs/<shot name>/."""
     return ShotPaths(Path(out) if out is not None else DEFAULT_OUTPUT_ROOT / name)
@@ -88,7 +101,13 @@ def write_surface_maps(paths: ShotPaths, maps: SurfaceMaps) -> None:
 
 
 def read_surface_maps(paths: ShotPaths) -> SurfaceMaps:
-    return SurfaceMaps(albedo=read_exr_rgb(paths.albedo), normal_map=read_exr_rgb(paths.normals))
+    maps = {}
+    for name, path in (("albedo", paths.albedo), ("normal_map", paths.normals)):
+        try:
+            maps[name] = read_exr_rgb(path)
+        except Exception as exc:
+            raise _damaged(path, exc) from None
+    return SurfaceMaps(**maps)
 
 
 # --- per-frame droplet tables and wetness maps -------------------------------------------------
@@ -100,8 +119,11 @@ def write_trail(path: Path, wetness: np.ndarray) -> None:
 
 
 def read_trail(path: Path) -> np.ndarray:
-    channels, _ = read_exr(path)
-    return channels["Y"]
+    try:
+        channels, _ = read_exr(path)
+        return channels["Y"]
+    except Exception as exc:
+        raise _damaged(path, exc) from None
 
 
 def write_droplets(path: Path, **arrays: np.ndarray) -> None:
@@ -119,8 +141,42 @@ def write_droplets(path: Path, **arrays: np.ndarray) -> None:
 
 def read_droplets(path: Path) -> dict[str, np.ndarray]:
     """Every field of a droplet frame; a reader uses the fields it knows and ignores the rest."""
-    with np.load(path) as data:
-        return {k: data[k] for k in data.files}
+    try:
+        with np.load(path) as data:
+            table = {k: data[k] for k in data.files}
+    except Exception as exc:
+        raise _damaged(path, exc) from None
+    missing = [k for k in DROPLET_FIELDS if k not in table]
+    if missing:
+        raise _damaged(path, KeyError(f"no field {missing[0]!r}"))
+    return table
+
+
+def check_simulation_files(paths: ShotPaths, frames: int) -> None:
+    """Every file of `frames` frames is there and opens (npz directory, EXR header), else
+    SimulationFileError naming the first that does not: a cheap test for a folder damaged after
+    its manifest was written. Deeper damage shows, named the same way, when it is read."""
+    import zipfile
+
+    for f in range(1, frames + 1):
+        try:
+            with zipfile.ZipFile(paths.droplets(f)):  # a truncated zip has no central directory
+                pass
+        except Exception as exc:
+            raise _damaged(paths.droplets(f), exc) from None
+    for exr in (paths.normals, paths.albedo, *(paths.trail(f) for f in range(1, frames + 1))):
+        try:
+            read_exr_header(exr)
+        except Exception as exc:
+            raise _damaged(exr, exc) from None
+
+
+def simulation_files_look_whole(paths: ShotPaths, frames: int) -> bool:
+    try:
+        check_simulation_files(paths, frames)
+    except SimulationFileError:
+        return False
+    return True
 
 
 # --- the manifest, written last -----------------------------------------------------------------

@@ -23,8 +23,8 @@ import numpy as np
 
 from .. import __version__
 from ..config import Shot
-from ..io.images import read_exr, to_srgb8, write_exr, write_png
-from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_surface_maps, read_trail
+from ..io.images import read_exr, read_exr_header, to_srgb8, write_exr, write_png
+from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
 
 REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
 # Coverage samples per pixel side for the droplet mask (n x n primary rays per pixel).
@@ -39,10 +39,39 @@ def chromaticities() -> tuple[float, ...]:
 # --- EXR frames ----------------------------------------------------------------------------
 
 
-def frame_attributes(shot: Shot, frame: int, spp: int, seed: int, variant: str) -> dict[str, Any]:
+@dataclass(frozen=True)
+class FrameKeys:
+    """What made a frame, stored in its header: a rerun renders again frames whose keys differ."""
+
+    simulation: str
+    """The simulation's settings hash (sim/manifest.json)."""
+    render: str
+    """Hash of the simulation key and every render, camera and light setting."""
+
+
+def frame_keys(shot: Shot, sim: ShotPaths) -> FrameKeys:
+    manifest = read_manifest(sim) or {}
+    simulation = str(manifest.get("simulation_key", ""))
+    return FrameKeys(simulation=simulation, render=shot.render_key(simulation))
+
+
+def frame_is_current(path: Path, keys: FrameKeys) -> bool:
+    """The frame exists, its header opens and says it was made from these keys."""
+    try:
+        header = read_exr_header(path)
+    except Exception:  # missing, truncated or foreign: render it again
+        return False
+    return header.get("renderKey") == keys.render and header.get("simulationKey") == keys.simulation
+
+
+def frame_attributes(
+    shot: Shot, frame: int, spp: int, seed: int, variant: str, keys: FrameKeys | None = None
+) -> dict[str, Any]:
     import mitsuba as mi
 
+    made_from = {} if keys is None else {"simulationKey": keys.simulation, "renderKey": keys.render}
     return {
+        **made_from,
         "chromaticities": chromaticities(),
         "shot": shot.shot.name,
         "frame": int(frame),
@@ -114,6 +143,8 @@ def contact_sheet(pngs: Sequence[Path], path: Path, columns: int = 6, thumb_widt
 class RenderResult:
     rendered: list[int] = field(default_factory=list)
     skipped: list[int] = field(default_factory=list)
+    stale: list[int] = field(default_factory=list)
+    """Frames that were there but made from another simulation or other settings: rendered again."""
     seconds: list[float] = field(default_factory=list)
     variant: str = ""
     previews: list[Path] = field(default_factory=list)
@@ -192,14 +223,17 @@ def render_shot(
     """Render `frames` of a simulated shot (simulation in `sim`, default `paths`) into
     paths.frames; returns what was done. `renderer`: an already built scene to reuse (bench)."""
     result = RenderResult(variant=variant)
-    todo = [f for f in frames if overwrite or not paths.frame(shot.shot.name, f).exists()]
+    sim = sim if sim is not None else paths
+    keys = frame_keys(shot, sim)
+    todo = [f for f in frames if overwrite or not frame_is_current(paths.frame(shot.shot.name, f), keys)]
     result.skipped = [f for f in frames if f not in todo]
+    result.stale = [f for f in todo if not overwrite and paths.frame(shot.shot.name, f).exists()]
     _remove_stale_partials(paths)
     if progress is not None:
         progress(0, len(todo))
     if todo:
         if renderer is None:
-            renderer = ShotRenderer(shot, sim if sim is not None else paths, todo, variant)
+            renderer = ShotRenderer(shot, sim, todo, variant)
         spp = shot.render.spp
         # Reading frame f + 1 and writing frame f - 1 run on a worker thread while frame f
         # renders (drjit releases the GIL while its kernels run), hiding the file I/O.
@@ -213,7 +247,7 @@ def render_shot(
                     renderer.prefetch(todo[done], io)
                 if writing is not None:
                     writing.result()  # one frame in flight at most; raises what the write raised
-                writing = io.submit(_write_frame, shot, paths, frame, image, mask, spp, variant, preview)
+                writing = io.submit(_write_frame, shot, paths, frame, image, mask, spp, variant, preview, keys)
                 result.rendered.append(frame)
                 result.seconds.append(time.perf_counter() - start)
                 if progress is not None and done < len(todo):
@@ -229,10 +263,11 @@ def render_shot(
 
 
 def _write_frame(
-    shot: Shot, paths: ShotPaths, frame: int, image: np.ndarray, mask, spp: int, variant: str, preview: bool
+    shot: Shot, paths: ShotPaths, frame: int, image: np.ndarray, mask, spp: int, variant: str, preview: bool,
+    keys: FrameKeys,
 ) -> None:
     out = paths.frame(shot.shot.name, frame)
-    write_exr(out, exr_channels(image, mask), frame_attributes(shot, frame, spp, frame, variant))
+    write_exr(out, exr_channels(image, mask), frame_attributes(shot, frame, spp, frame, variant, keys))
     if preview:
         write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(image[..., :3]))
 

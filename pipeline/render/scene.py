@@ -28,6 +28,7 @@ import numpy as np
 
 from ..config import Shot
 from ..geometry import surface_frame
+from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
 from .frame import FrameData
 
@@ -239,7 +240,9 @@ def _lights(shot: Shot) -> dict[str, Any]:
     elif light.type == "envmap":
         out["sky"] = {
             "type": "envmap",
-            "filename": str(light.envmap),
+            # Decoded by our own reader, so every format `check` accepts renders (Mitsuba's
+            # loader reads no TIFF, for one), with the same sRGB decoding as the texture.
+            "bitmap": mi.Bitmap(read_image(light.envmap)),
             "scale": light.radiance,
             "to_world": scalar_transform(ENVMAP_Y_UP_TO_Z_UP),
         }

@@ -15,6 +15,7 @@ from ..io.images import write_text
 from ..io.simframes import (
     ShotPaths,
     read_manifest,
+    simulation_files_look_whole,
     write_droplets,
     write_manifest,
     write_surface_maps,
@@ -30,6 +31,7 @@ def simulation_is_current(shot: Shot, paths: ShotPaths, frames: int) -> bool:
         manifest is not None
         and manifest.get("simulation_key") == shot.simulation_key()
         and manifest.get("frames", 0) >= frames
+        and simulation_files_look_whole(paths, manifest["frames"])
     )
 
 
