@@ -35,12 +35,12 @@ class _Parser(argparse.ArgumentParser):
 
 def check_resources(shot: Shot, out: ShotPaths, frames: int | None = None, render: bool = False) -> None:
     """Refuse up front what this machine cannot hold (memory, disk), naming the keys to lower."""
-    from .resources import MAX_LANES_PER_PASS, check_disk, check_memory, render_estimate, simulation_estimate
+    from .resources import check_disk, check_memory, render_estimate, simulation_estimate
 
     check_memory(simulation_estimate(shot), "simulate")
     check_disk(shot, out.root, frames)
     if render:
-        check_memory(render_estimate(shot, MAX_LANES_PER_PASS), "render")
+        check_memory(render_estimate(shot), "render")
 
 
 def writable_output(paths: ShotPaths) -> ShotPaths:

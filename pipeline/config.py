@@ -29,7 +29,7 @@ BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
 # Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
 SIMULATION_VERSION = 1
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
-RENDER_VERSION = 1
+RENDER_VERSION = 2  # 2: box film filter, frames rendered in deterministic passes
 
 
 class ShotError(InputError):

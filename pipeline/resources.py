@@ -28,11 +28,8 @@ DISK_BYTES_PER_DROPLET = 8 * (1 + 2 + 3 + 3 + 1 + 1) + 1
 RENDER_BYTES_PER_DROPLET = 16 * 1024
 # Film (accumulation and developed copies), float32 and float64 numpy copies, half output.
 RENDER_BYTES_PER_PIXEL_CHANNEL = 4 * 2 + 4 + 8 + 2
-# A pass's per-sample state in the JIT (ray, sampler, outputs) is a few dozen floats.
-RENDER_BYTES_PER_LANE = 96
-# One `mi.render` call traces at most this many samples (pixels x spp): Mitsuba crashes past
-# 2^32 in one call, and each sample's state costs memory; more spp are rendered in passes.
-MAX_LANES_PER_PASS = 2**24
+# Samples cost no memory of their own: a pass is one kernel (symbolic loops) that writes only
+# into the film. Measured here: peak memory 138 MB at 16 spp, 117 MB at 4096 spp (236 M samples).
 # The share of the available memory a job may plan to use.
 MEMORY_SHARE = 0.8
 
@@ -71,14 +68,12 @@ def simulation_estimate(shot: Shot) -> Estimate:
     return Estimate(memory, f"{n} droplets (droplets.count), a {shot.trail.resolution}-texel trail (trail.resolution)")
 
 
-def render_estimate(shot: Shot, lanes_per_pass: int) -> Estimate:
+def render_estimate(shot: Shot) -> Estimate:
     width, height = shot.render.resolution
     channels = 12 + 1 if shot.render.aovs else 4
     pixels = width * height
-    lanes = min(lanes_per_pass, pixels * shot.render.spp)
     memory = (
         pixels * channels * RENDER_BYTES_PER_PIXEL_CHANNEL
-        + lanes * RENDER_BYTES_PER_LANE
         + shot.droplets.count * RENDER_BYTES_PER_DROPLET
         + _texels(shot) * TRAIL_BYTES_PER_TEXEL
     )

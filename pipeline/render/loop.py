@@ -136,6 +136,54 @@ def contact_sheet(pngs: Sequence[Path], path: Path, columns: int = 6, thumb_widt
     return path
 
 
+# --- sample passes -------------------------------------------------------------------------
+
+# Samples (pixels x spp) one `mi.render` call may take. Mitsuba's JIT variants index a render's
+# wavefront with 32-bit integers and crash (SIGSEGV) above 2^32 samples; 2^30 keeps a margin
+# and still renders a 4K frame in passes of 128 spp (8 passes for 1024 spp).
+MAX_PASS_SAMPLES = 2**30
+# The film sums a pixel's samples with atomic adds, so the sum is the same in every run only if
+# no two drjit threads add into one pixel. With a box filter a pixel receives only its own
+# samples, which Mitsuba lays out as spp consecutive lanes (lane i -> pixel i // spp). drjit's
+# LLVM backend hands out work in blocks of LLVM_BLOCK_LANES lanes (drjit-core llvm_ts.cpp,
+# `jitc_llvm_block_size`), so a pass whose spp is a power of two up to that size never splits a
+# pixel between two blocks. Small wavefronts (up to 2 x LLVM_BLOCK_LANES x threads lanes) are cut
+# into 2 x threads blocks of any multiple of the SIMD width instead: safe only while a pixel's
+# samples fill at most two SIMD packets (two adds commute), i.e. spp <= SMALL_PASS_SPP for any
+# width >= 4; bigger passes of such a small wavefront render on one drjit thread.
+LLVM_BLOCK_LANES = 16384
+SMALL_PASS_SPP = 8
+# CUDA: one warp (32 lanes) pre-sums its samples of a pixel into one atomic add, so up to two
+# warps per pixel (two adds commute) keep the sum exact. (Not verified on a GPU here.)
+CUDA_PASS_SPP = 64
+# Pass k > 0 of a frame rendered with seed s uses seed s + k * PASS_SEED_STRIDE: above the largest
+# frame number a shot may have (config: frames <= 100 000), so no two (frame, pass) pairs share
+# a seed (Mitsuba combines the seed with each lane's index into that lane's random stream).
+PASS_SEED_STRIDE = 2**17
+
+
+def sample_passes(
+    pixels: int, spp: int, limit: int = MAX_PASS_SAMPLES, max_pass_spp: int = LLVM_BLOCK_LANES
+) -> list[int]:
+    """Split `spp` samples per pixel into passes, largest first: each a power of two, at most
+    `max_pass_spp`, with pixels x pass <= `limit`; they add up to `spp` exactly. The same
+    (pixels, spp, limit) always gives the same passes (so the same seeds and the same image)."""
+    if pixels < 1 or spp < 1:
+        raise ValueError(f"sample_passes: pixels ({pixels}) and spp ({spp}) must be positive")
+    if pixels > limit:
+        raise ValueError(f"sample_passes: {pixels} pixels exceed {limit} samples per pass even at 1 spp")
+    cap = 1 << (min(limit // pixels, max_pass_spp).bit_length() - 1)
+    passes = [cap] * (spp // cap)
+    rest = spp % cap
+    passes += [1 << b for b in reversed(range(rest.bit_length())) if rest >> b & 1]
+    return passes
+
+
+def pass_seed(seed: int, index: int) -> int:
+    """The seed of pass `index` of a frame rendered with `seed` (pass 0: the seed itself)."""
+    return seed + index * PASS_SEED_STRIDE
+
+
 # --- the renderer --------------------------------------------------------------------------
 
 
@@ -177,6 +225,8 @@ class ShotRenderer:
         self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
         self._pending: tuple[int, Future] | None = None
+        # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
+        self.pass_limit = MAX_PASS_SAMPLES
 
     def prefetch(self, frame: int, executor: Executor) -> None:
         """Start reading `frame`'s simulation output on `executor`; `update(frame)` will use it."""
@@ -196,11 +246,47 @@ class ShotRenderer:
         self.updater.update(data)
 
     def render_frame(self, frame: int, spp: int | None = None, seed: int | None = None) -> np.ndarray:
-        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs])."""
+        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs]).
+
+        JIT variants render in passes (`sample_passes`, seeds `pass_seed`), summed in float64 in
+        pass order and weighted by each pass's spp, so a frame takes any spp and comes out
+        byte-identical on every run and drjit thread count (see LLVM_BLOCK_LANES)."""
+        import drjit as dr
+
         self.update(frame)
         spp = self.shot.render.spp if spp is None else spp
         seed = frame if seed is None else seed
-        return np.array(self.mi.render(self.scene, spp=spp, seed=seed), dtype=np.float32)
+        film = self.scene.sensors()[0].film()
+        pixels = int(np.prod(film.crop_size()))
+        if not dr.is_jit_v(self.mi.Float):  # scalar: blocks of whole pixels, no wavefront limit
+            passes = [spp]
+        elif self.variant.startswith("cuda"):
+            passes = sample_passes(pixels, spp, self.pass_limit, CUDA_PASS_SPP)
+        else:
+            passes = sample_passes(pixels, spp, self.pass_limit)
+        if len(passes) > 1 and not (0 <= seed < PASS_SEED_STRIDE and len(passes) <= 2**32 // PASS_SEED_STRIDE):
+            raise ValueError(f"seed {seed} with {len(passes)} passes: pass seeds would overlap another frame's")
+        if len(passes) == 1:  # one pass: the film's own average, bit for bit
+            return self._render_pass(pixels, spp, seed)
+        total = None
+        for index, n in enumerate(passes):
+            image = self._render_pass(pixels, n, pass_seed(seed, index)).astype(np.float64) * n
+            total = image if total is None else total + image
+        return (total / spp).astype(np.float32)
+
+    def _render_pass(self, pixels: int, spp: int, seed: int) -> np.ndarray:
+        import drjit as dr
+
+        threads = dr.thread_count()
+        small = pixels * spp <= 2 * LLVM_BLOCK_LANES * threads
+        if not (self.variant.startswith("llvm") and threads > 1 and small and spp > SMALL_PASS_SPP):
+            return np.array(self.mi.render(self.scene, spp=spp, seed=seed), dtype=np.float32)
+        # A small wavefront that drjit would cut into blocks splitting pixels (LLVM_BLOCK_LANES).
+        dr.set_thread_count(1)
+        try:
+            return np.array(self.mi.render(self.scene, spp=spp, seed=seed), dtype=np.float32)
+        finally:
+            dr.set_thread_count(threads)
 
     def droplet_mask(self) -> np.ndarray:
         """Fraction of each pixel's primary rays (n x n stratified) that hit a droplet first."""

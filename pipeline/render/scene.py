@@ -179,7 +179,10 @@ def _sensor(shot: Shot) -> dict[str, Any]:
             "width": width,
             "height": height,
             "pixel_format": "rgba",
-            "rfilter": {"type": "gaussian"},
+            # Box, not gaussian: each pixel averages only its own samples, which drjit adds in
+            # one thread in a fixed order, so frames are byte-identical run to run (a gaussian
+            # spreads samples into neighbours that other threads add to; see loop.LLVM_BLOCK_LANES).
+            "rfilter": {"type": "box"},
         },
         "sampler": {"type": "independent", "sample_count": shot.render.spp},
     }

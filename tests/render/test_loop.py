@@ -166,14 +166,12 @@ def test_a_simulation_folder_alone_renders_after_its_texture_is_deleted(tmp_path
     sim = tmp_path / "sim_of_wall"
     args = ["--frames", "3", "--resolution", "32x18", "--spp", "2"]
     assert main(["render", str(shot), "--out", str(sim), *args]) == 0
-    before, _ = read_exr(sim / "frames" / "tiny.0003.exr")
+    before = (sim / "frames" / "tiny.0003.exr").read_bytes()
     texture.unlink()
     shot.unlink()
     assert main(["render", str(sim), "--out", str(tmp_path / "again"), *args]) == 0
-    after, _ = read_exr(tmp_path / "again" / "frames" / "tiny.0003.exr")
-    # Same scene, same seed: equal up to the order in which threads add samples into the film
-    # (a few half-float steps); a surface rebuilt any other way would differ everywhere.
-    np.testing.assert_allclose(after["RGBA"].astype(float), before["RGBA"].astype(float), rtol=1e-2, atol=1e-3)
+    # Same scene, same seed: the same file, byte for byte.
+    assert (tmp_path / "again" / "frames" / "tiny.0003.exr").read_bytes() == before
     # Without --out the frames go into the folder itself (here: already there, so skipped).
     assert main(["render", str(sim), *args]) == 0
 
@@ -314,6 +312,75 @@ def test_same_shot_and_seed_render_the_same_bytes(tmp_path, render_variant):
     assert list(digests[0]) == ["tiny.0002.exr", "tiny.0003.exr"]
     assert digests[0] == digests[1]
     assert digests[0]["tiny.0002.exr"] != digests[0]["tiny.0003.exr"]  # seed = frame, droplets moved
+
+
+def test_sample_passes_cover_the_spp_exactly_and_stay_under_the_limit():
+    from pipeline.render.loop import LLVM_BLOCK_LANES, MAX_PASS_SAMPLES, sample_passes
+
+    assert sample_passes(3840 * 2160, 1024) == [128] * 8  # 4K at 1024 spp: 2^33 samples, in 8 passes
+    assert sample_passes(320 * 180, 32) == [32]  # fits: one pass
+    assert sample_passes(320 * 180, 100) == [64, 32, 4]
+    for pixels, spp, limit in [(100, 37, 800), (6, 1000, 50), (7, 24, 7), (64 * 36, 5, 10**9), (10, 70000, 10**9)]:
+        passes = sample_passes(pixels, spp, limit)
+        assert sum(passes) == spp
+        assert all(pixels * p <= limit and p <= LLVM_BLOCK_LANES and p & (p - 1) == 0 for p in passes)
+        assert passes == sorted(passes, reverse=True)
+    assert sample_passes(100, 37, 800) == [8, 8, 8, 8, 4, 1]
+    assert max(p * 3840 * 2160 for p in sample_passes(3840 * 2160, 1000)) <= MAX_PASS_SAMPLES
+    with pytest.raises(ValueError):
+        sample_passes(1000, 4, limit=999)
+
+
+def simulated_renderer(tmp_path: Path, variant: str, resolution: tuple[int, int], spp: int, aovs: bool = True):
+    from pipeline.config import load_shot
+    from pipeline.io.simframes import ShotPaths
+    from pipeline.render.loop import ShotRenderer
+
+    text = TINY.replace("frames = 6", "frames = 3").replace("aovs = true", f"aovs = {str(aovs).lower()}")
+    shot_file = write_shot(tmp_path, text)
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(shot_file), "--out", str(sim)]) == 0
+    shot = load_shot(shot_file).with_overrides("render", resolution=resolution, spp=spp)
+    return ShotRenderer(shot, ShotPaths(sim), [2], variant)
+
+
+# 96x54 at 24 spp: passes of 16 and 8 spp (drjit's 16K-lane work blocks); 33x17 at 64 spp: a
+# wavefront small enough that drjit would cut it into blocks that split pixels.
+@pytest.mark.parametrize(("resolution", "spp"), [((96, 54), 24), ((33, 17), 64)], ids=["24spp", "small-64spp"])
+def test_one_drjit_thread_and_the_default_render_the_same_bytes(tmp_path, render_variant, resolution, spp):
+    import drjit as dr
+
+    if not render_variant.startswith("llvm"):
+        pytest.skip("drjit's thread count is the LLVM backend's")
+    renderer = simulated_renderer(tmp_path, render_variant, resolution, spp)
+    threads = dr.thread_count()
+    if threads < 2:
+        pytest.skip("drjit runs on one thread here")
+    images = [renderer.render_frame(2), renderer.render_frame(2)]
+    dr.set_thread_count(1)
+    try:
+        images.append(renderer.render_frame(2))
+    finally:
+        dr.set_thread_count(threads)
+    assert images[0].shape == (resolution[1], resolution[0], 11)
+    assert images[0].tobytes() == images[1].tobytes() == images[2].tobytes()
+
+
+def test_a_frame_split_into_passes_renders_the_same_picture(tmp_path, render_variant):
+    """A tiny per-pass limit splits 16 spp into 4 passes of 4: same scene, other samples."""
+    renderer = simulated_renderer(tmp_path, render_variant, (64, 36), 16)
+    whole = renderer.render_frame(2)
+    renderer.pass_limit = 64 * 36 * 4
+    split = renderer.render_frame(2)
+    assert split.shape == whole.shape == (36, 64, 11) and np.isfinite(split).all()
+    assert split.tobytes() != whole.tobytes()  # the passes have their own seeds
+    assert split.tobytes() == renderer.render_frame(2).tobytes()
+    # Same picture up to noise: colour (mean and typical pixel), coverage and depth of the wall.
+    np.testing.assert_allclose(split[..., :3].mean((0, 1)), whole[..., :3].mean((0, 1)), rtol=0.02)
+    assert np.median(np.abs(split[..., :3] - whole[..., :3]) / (whole[..., :3] + 1e-3)) < 0.02
+    wall = (whole[..., 3] == 1) & (split[..., 3] == 1)
+    assert wall.mean() > 0.3
+    np.testing.assert_allclose(split[..., 4][wall], whole[..., 4][wall], rtol=0.02)
 
 
 @pytest.mark.slow

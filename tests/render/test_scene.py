@@ -325,7 +325,8 @@ def test_a_droplet_refracts_the_surface_behind_it(render_variant):
     under, far = refraction_change(1.333)
     # Under the cap the change is several times the noise; far away the same seed gives the
     # same samples, so only light the drop redirects changes anything (well under the noise).
-    assert under > 2.5 and far < 0.3
+    # (Box film filter: each pixel keeps its own samples' noise, about 2.4 here; 3.6 under a gaussian.)
+    assert under > 2.0 and far < 0.3
     # An index-matched drop (ior ~ air) bends nothing: the same check must see only noise.
     under_matched, _ = refraction_change(1.0003)
     assert under_matched < 1.5
