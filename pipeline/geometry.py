@@ -62,3 +62,10 @@ def droplet_mass(contact_radius, contact_angle_deg, density: float = WATER_DENSI
 def centre_depth(contact_radius, contact_angle_deg):
     """How far below the surface the sphere's centre sits, R cos(theta) (negative above 90 deg)."""
     return sphere_radius(contact_radius, contact_angle_deg) * np.cos(np.radians(contact_angle_deg))
+
+
+def contact_radius_from_mass(mass, contact_angle_deg, density: float = WATER_DENSITY):
+    """Inverse of droplet_mass: the contact radius a of a resting cap of this mass (volume scales
+    as a^3 at a fixed contact angle)."""
+    unit = cap_volume(1.0, contact_angle_deg)
+    return np.cbrt(np.asarray(mass) / (density * unit))
