@@ -113,9 +113,22 @@ class DropletsSection(_Section):
         return self
 
 
+# Water on common surfaces (model.md 4.3, 4.4): advancing and receding contact angles (degrees),
+# the friction coefficient beta of F = F0 + beta w eta U (Li et al. 2023: 20-200) and the film
+# a sliding drop leaves behind (metres). Glass is smooth and wets well; paint is hydrophobic and
+# smooth; stone is rough: strong pinning, high friction, a thick film soaked up.
+MATERIALS: dict[str, dict[str, float]] = {
+    "glass": {"theta_a": 40.0, "theta_r": 20.0, "friction_beta": 40.0, "film_thickness": 1e-6},
+    "paint": {"theta_a": 85.0, "theta_r": 60.0, "friction_beta": 80.0, "film_thickness": 2e-6},
+    "stone": {"theta_a": 95.0, "theta_r": 45.0, "friction_beta": 150.0, "film_thickness": 6e-6},
+}
+Angle = Annotated[float, Field(gt=0, lt=180)]
+
+
 class PhysicsSection(_Section):
-    model: Literal["jonsson-hast"] = "jonsson-hast"
-    """Dynamics model; `jonsson-hast` is the paper's (model.md section 3)."""
+    model: Literal["jonsson-hast", "physical"] = "jonsson-hast"
+    """Dynamics model: `jonsson-hast` is the paper's (model.md 3); `physical` adds friction against the
+    velocity, pinning and the switches below (model.md 4). Keys marked physical: apply to it only."""
     affinity: float = Field(3.0e-5, ge=0, le=1)
     """Resistance alpha in newtons (eq. 1): droplets whose driving force |d| is below it stay put."""
     max_speed: float = Field(0.1, gt=0, le=100)
@@ -130,6 +143,106 @@ class PhysicsSection(_Section):
         Annotated[float, Field(ge=-1000, le=1000)],
     ] = (0.0, 0.0, -9.81)
     """Gravity in m/s^2, world coordinates, Z up (each component within +-1000)."""
+    material: Literal["glass", "paint", "stone"] = "paint"
+    """physical: what the water sits on; sets theta_a, theta_r, friction_beta and film_thickness
+    where they are not given (README: materials)."""
+    theta_a: Angle | None = None
+    """physical: advancing contact angle, degrees (default: the material's)."""
+    theta_r: Angle | None = None
+    """physical: receding contact angle, degrees (default: the material's); below theta_a."""
+    surface_tension: float = Field(0.072, gt=0, le=1)
+    """physical: surface tension gamma of the liquid, N/m (water 0.072)."""
+    viscosity: float = Field(1e-3, gt=0, le=10)
+    """physical: dynamic viscosity eta, Pa s (water 1e-3)."""
+    friction_beta: float | None = Field(None, gt=0, le=1000)
+    """physical: kinetic friction coefficient beta of F = F0 + beta w eta U (default: the material's)."""
+    pinning: bool = True
+    """physical: static retention F0 = k gamma w (cos theta_r - cos theta_a) holds drops below it (4.3)."""
+    retention_k: float = Field(math.pi / 2, gt=0, le=10)
+    """physical: the factor k of the retention force (pi/2 for a circular contact line)."""
+    wetting: bool = True
+    """physical: a sliding drop leaves a film behind and shrinks (4.5)."""
+    film_thickness: float | None = Field(None, ge=0, le=1e-3)
+    """physical: thickness of the film left behind, metres (default: the material's)."""
+    pearls: bool = True
+    """physical: above the critical capillary number a drop sheds static pearls from its tail (4.6)."""
+    pearl_capillary: float = Field(2e-3, gt=0, le=1)
+    """physical: critical capillary number eta U / gamma for pearling; the elongation peaks there."""
+    pearl_fraction: float = Field(0.03, gt=0, lt=0.5)
+    """physical: fraction of its mass a drop gives each pearl."""
+    pearl_spacing: float = Field(4.0, gt=0, le=1000)
+    """physical: distance between pearls, in contact radii of the shedding drop."""
+    trail_attraction: float = Field(0.3, ge=0, le=2)
+    """physical: pull of wet ground on the contact line (the drop in cos theta between dry and wet);
+    0 = off (4.7)."""
+    wet_retention: UnitInterval = 0.5
+    """physical: fraction by which full wetness lowers the retention force (4.7)."""
+    merging: bool = True
+    """physical: drops whose contact discs overlap merge, conserving mass and momentum (4.8)."""
+    wind: Vec3 = (0.0, 0.0, 0.0)
+    """physical: wind velocity, m/s, world (4.10)."""
+    wind_gust: UnitInterval = 0.0
+    """physical: relative strength of gusts (the wind varies by +- this fraction)."""
+    wind_gust_period: float = Field(2.0, gt=0, le=1e4)
+    """physical: seconds between gusts."""
+    drag_coefficient: float = Field(1.0, ge=0, le=10)
+    """physical: aerodynamic drag coefficient of a drop's cap."""
+    channelling: float = Field(0.0, ge=0, le=100)
+    """physical: capillary channelling k of -k gamma a grad(h), steering drops into grooves (4.12; 0 = off)."""
+    footprint_samples: int = Field(0, ge=0, le=64)
+    """physical: normals sampled on the contact line for the bumpiness of a drop's footprint (4.1; 0 = off)."""
+    affinity_noise: float = Field(0.0, ge=0, le=10)
+    """physical: standard deviation of a smooth random variation of the retention force (4.2)."""
+    affinity_correlation: float = Field(8.0, gt=0, le=1024)
+    """physical: correlation length of that variation, in bump-map texels."""
+    affinity_bump: float = Field(0.0, ge=0, le=10)
+    """physical: how much bumpier ground retains more (4.2, from the bump map)."""
+    affinity_map: str | None = None
+    """physical: image whose luminance scales the retention force (mean = 1), path relative to the shot file."""
+
+    @model_validator(mode="after")
+    def _hysteresis(self) -> PhysicsSection:
+        if self.angles()[1] >= self.angles()[0]:
+            raise ValueError(f"theta_r: {self.angles()[1]} must be below theta_a {self.angles()[0]}")
+        return self
+
+    def angles(self) -> tuple[float, float]:
+        """(theta_a, theta_r) in degrees, given or the material's."""
+        m = MATERIALS[self.material]
+        return (
+            self.theta_a if self.theta_a is not None else m["theta_a"],
+            self.theta_r if self.theta_r is not None else m["theta_r"],
+        )
+
+    def resolved(self, key: str) -> float:
+        """A material-defaulted key (friction_beta, film_thickness): given or the material's."""
+        value = getattr(self, key)
+        return value if value is not None else MATERIALS[self.material][key]
+
+
+class RainSection(_Section):
+    rate: float = Field(0.0, ge=0, le=1e6)
+    """physical: rain drops arriving per m^2 per second (model.md 4.9; 0 = none)."""
+    radius: tuple[Annotated[float, Field(ge=1e-5, le=0.05)], Annotated[float, Field(ge=1e-5, le=0.05)]] = (
+        0.0003,
+        0.0015,
+    )
+    """physical: [min, max] contact radius of arriving drops, metres, drawn uniformly."""
+    beads: int = Field(0, ge=0, le=10_000_000)
+    """physical: static beads on the surface at the start (small drops that move only once merged)."""
+    bead_radius: tuple[Annotated[float, Field(ge=1e-5, le=0.05)], Annotated[float, Field(ge=1e-5, le=0.05)]] = (
+        0.0002,
+        0.0008,
+    )
+    """physical: [min, max] contact radius of the beads, metres."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> RainSection:
+        for key in ("radius", "bead_radius"):
+            lo, hi = getattr(self, key)
+            if lo > hi:
+                raise ValueError(f"{key}: min {lo} is larger than max {hi}")
+        return self
 
 
 class TrailSection(_Section):
@@ -141,6 +254,8 @@ class TrailSection(_Section):
     """Roughness (alpha) of the dry surface."""
     wet_darkening: UnitInterval = 0.25
     """Fraction by which a fully wet surface darkens its base colour."""
+    drying_time: float | None = Field(None, gt=0, le=1e6)
+    """Time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11); none = permanent."""
 
 
 MAX_RESOLUTION = 16384
@@ -248,6 +363,7 @@ class Shot(_Section):
     surface: SurfaceSection = SurfaceSection()
     droplets: DropletsSection = DropletsSection()
     physics: PhysicsSection = PhysicsSection()
+    rain: RainSection = RainSection()
     trail: TrailSection = TrailSection()
     render: RenderSection = RenderSection()
     camera: CameraSection = CameraSection()
@@ -303,6 +419,8 @@ class Shot(_Section):
         tex = self.texture_path()
         if tex is not None:
             data["texture_sha256"] = hashlib.sha256(tex.read_bytes()).hexdigest()
+        if self.physics.affinity_map:
+            data["affinity_map_sha256"] = _sha256_or_none(Path(self.physics.affinity_map))
         blob = json.dumps(data, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -325,7 +443,7 @@ class Shot(_Section):
         return Shot.model_validate(merged)
 
 
-_SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "trail")
+_SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "rain", "trail")
 
 
 def _sha256_or_none(path: Path) -> str | None:
@@ -432,6 +550,10 @@ def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Sho
         if texture_required:
             _check_image(tex, path, "surface.texture")
         shot = shot.with_overrides("surface", texture=str(tex))
+    if shot.physics.affinity_map:
+        amap = _resolve(base / shot.physics.affinity_map, path, "physics.affinity_map")
+        _check_image(amap, path, "physics.affinity_map")
+        shot = shot.with_overrides("physics", affinity_map=str(amap))
     if shot.light.envmap:
         env = _resolve(base / shot.light.envmap, path, "light.envmap")
         _check_image(env, path, "light.envmap")

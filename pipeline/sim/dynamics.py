@@ -24,6 +24,7 @@ import numpy as np
 
 from ..config import Shot
 from ..geometry import droplet_mass, surface_frame, surface_point
+from .sampling import bilinear_normal
 from .surface import Surface
 from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, trail_shape
 
@@ -32,33 +33,6 @@ from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, trail_shape
 numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def bilinear_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
-    """Bilinear interpolation (not yet normalised) of a (rows, cols, 3) normal map at (u, v).
-
-    Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
-    edges the edge texels extend (clamp), as the render's bitmap lookup does.
-    """
-    rows = normals.shape[0]
-    cols = normals.shape[1]
-    fx = min(max(u * cols - 0.5, 0.0), cols - 1.0)
-    fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
-    c0 = int(fx)
-    r0 = int(fy)
-    c1 = min(c0 + 1, cols - 1)
-    r1 = min(r0 + 1, rows - 1)
-    tx = fx - c0
-    ty = fy - r0
-    w00 = (1.0 - tx) * (1.0 - ty)
-    w01 = tx * (1.0 - ty)
-    w10 = (1.0 - tx) * ty
-    w11 = tx * ty
-    nx = w00 * normals[r0, c0, 0] + w01 * normals[r0, c1, 0] + w10 * normals[r1, c0, 0] + w11 * normals[r1, c1, 0]
-    ny = w00 * normals[r0, c0, 1] + w01 * normals[r0, c1, 1] + w10 * normals[r1, c0, 1] + w11 * normals[r1, c1, 1]
-    nz = w00 * normals[r0, c0, 2] + w01 * normals[r0, c1, 2] + w10 * normals[r1, c0, 2] + w11 * normals[r1, c1, 2]
-    return nx, ny, nz
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)

@@ -35,6 +35,15 @@ def simulation_is_current(shot: Shot, paths: ShotPaths, frames: int) -> bool:
     )
 
 
+def make_simulation(shot: Shot, surface):
+    """The simulation of the shot's model: the paper's, or the physical one (model.md 3, 4)."""
+    if shot.physics.model == "physical":
+        from .physical import PhysicalSimulation
+
+        return PhysicalSimulation(shot, surface)
+    return Simulation(shot, surface)
+
+
 def simulate_shot(
     shot: Shot,
     paths: ShotPaths,
@@ -50,7 +59,7 @@ def simulate_shot(
     write_text(paths.shot_file, shot.to_toml())
     surface = build_surface(shot.surface)
     write_surface_maps(paths, surface.maps())
-    sim = Simulation(shot, surface)
+    sim = make_simulation(shot, surface)
     start = time.perf_counter()
     work = 0
     for frame in range(1, frames + 1):
