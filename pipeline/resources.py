@@ -7,6 +7,7 @@ The per-item figures are deliberately generous upper bounds measured on the ship
 
 from __future__ import annotations
 
+import math
 import os
 import shutil
 from dataclasses import dataclass
@@ -23,7 +24,7 @@ SIM_BYTES_PER_DROPLET = 1024
 SIM_BYTES_PER_TEXEL = 128
 TRAIL_BYTES_PER_TEXEL = 16
 # One droplet frame on disk (npz, uncompressed): id, uv, position, velocity, radius, mass, alive.
-DISK_BYTES_PER_DROPLET = 8 * (1 + 2 + 3 + 3 + 1 + 1) + 1
+DISK_BYTES_PER_DROPLET = 8 * (1 + 2 + 3 + 3 + 1 + 1 + 1 + 3 + 1) + 1  # with elongation, heading, parent
 # Render: the merged droplet mesh (84 vertices, 144 triangles) with its BVH, per pool droplet.
 RENDER_BYTES_PER_DROPLET = 16 * 1024
 # Film (accumulation and developed copies), float32 and float64 numpy copies, half output.
@@ -61,11 +62,21 @@ def _texels(shot: Shot) -> int:
     return round(res * w / longer) * round(res * h / longer)
 
 
+def drop_count(shot: Shot) -> int:
+    """The most drops a shot can hold: those at the start, the beads and all the rain."""
+    width, height = shot.surface.size
+    rain = shot.rain.rate * width * height * shot.shot.frames / shot.shot.fps
+    return shot.droplets.count + shot.rain.beads + math.ceil(rain)
+
+
 def simulation_estimate(shot: Shot) -> Estimate:
-    n = shot.droplets.count
+    n = drop_count(shot)
     texels = shot.surface.resolution**2
     memory = n * SIM_BYTES_PER_DROPLET + texels * SIM_BYTES_PER_TEXEL + _texels(shot) * TRAIL_BYTES_PER_TEXEL
-    return Estimate(memory, f"{n} droplets (droplets.count), a {shot.trail.resolution}-texel trail (trail.resolution)")
+    return Estimate(
+        memory,
+        f"{n} drops (droplets.count, rain.beads, rain.rate), a {shot.trail.resolution}-texel trail (trail.resolution)",
+    )
 
 
 def render_estimate(shot: Shot) -> Estimate:
@@ -74,12 +85,12 @@ def render_estimate(shot: Shot) -> Estimate:
     pixels = width * height
     memory = (
         pixels * channels * RENDER_BYTES_PER_PIXEL_CHANNEL
-        + shot.droplets.count * RENDER_BYTES_PER_DROPLET
+        + drop_count(shot) * RENDER_BYTES_PER_DROPLET
         + _texels(shot) * TRAIL_BYTES_PER_TEXEL
     )
     what = (
         f"{width}x{height} frames with {channels} channels (render.resolution, render.aovs), "
-        f"{shot.droplets.count} droplets (droplets.count)"
+        f"{drop_count(shot)} drops (droplets.count, rain.beads, rain.rate)"
     )
     return Estimate(memory, what)
 
@@ -96,11 +107,11 @@ def check_memory(estimate: Estimate, stage: str, available: int | None = None) -
 def check_disk(shot: Shot, out: Path, frames: int | None = None) -> None:
     """The simulation output must fit on the disk that holds `out`."""
     frames = shot.shot.frames if frames is None else frames
-    need = frames * (shot.droplets.count * DISK_BYTES_PER_DROPLET + _texels(shot) * 4)
+    need = frames * (drop_count(shot) * DISK_BYTES_PER_DROPLET + _texels(shot) * 4)
     folder = next((p for p in (out, *out.parents) if p.exists()), Path("."))
     free = shutil.disk_usage(folder).free
     if need > free:
         raise InputError(
-            f"simulate: {frames} frames of {shot.droplets.count} droplets take about {need / GIB:.1f} GiB on disk, "
+            f"simulate: {frames} frames of {drop_count(shot)} drops take about {need / GIB:.1f} GiB on disk, "
             f"{folder} has {free / GIB:.1f} GiB free: lower shot.frames or droplets.count"
         )

@@ -7,6 +7,7 @@ Figures, never assertions: these machines are noisy.
 
 from __future__ import annotations
 
+import math
 import resource
 import time
 from collections.abc import Callable
@@ -15,9 +16,11 @@ import numpy as np
 
 from ..config import Shot
 from ..sim.dynamics import Simulation, reference_substep
+from ..sim.physical import PhysicalSimulation
 from ..sim.surface import build_surface
 
 BENCH_COUNTS = (100, 10_000, 100_000)
+COVERAGE = 0.1
 
 
 def stamp_points(wetness: np.ndarray, x: np.ndarray, y: np.ndarray, width: float, height: float) -> None:
@@ -79,4 +82,22 @@ def bench_sim(counts: tuple[int, ...] = BENCH_COUNTS, budget_s: float = 2.0) -> 
         rows.append(row)
         print(f"{count:>9} {fast:>18.3g} {base:>21.3g} {fast / base:>5.1f}x {row['rss']:>6.0f} MiB")
     print("fast: numba, capsules stamped anti-aliased; baseline: vectorised numpy step, one texel per droplet")
+    print()
+    print(f"model = physical (friction, film, trail attraction; pinning off so all move), drops covering "
+          f"{COVERAGE:.0%} of their region, with and without merging")
+    print(f"{'droplets':>9} {'no merging (substeps/s)':>24} {'merging':>12} {'merging/none':>13}")
+    for count in counts:
+        # Constant coverage: 1 mm drops whose contact discs cover a tenth of their start region
+        # (the top 40 % of a W x 2W wall sized to the count), so the merging work per drop is the
+        # same at every count.
+        width = math.sqrt(count * math.pi * 0.001**2 / (COVERAGE * 0.4 * 2.0))
+        shot = bench_shot(count).with_overrides("surface", size=(width, 2.0 * width)).with_overrides(
+            "physics", model="physical", material="glass", pearls=False, wetting=True, pinning=False
+        ).with_overrides("droplets", radius=(0.0007, 0.0013))
+        plain = shot.with_overrides("physics", merging=False)
+        none = measure(PhysicalSimulation(plain, surface), lambda s: s.step_frame(), budget_s)
+        merged = measure(PhysicalSimulation(shot, surface), lambda s: s.step_frame(), budget_s)
+        rows.append({"droplets": count, "physical": none, "merging": merged})
+        print(f"{count:>9} {none:>24.3g} {merged:>12.3g} {none / merged:>12.2f}x slower")
+    print("merging: a spatial hash after every substep (pipeline/sim/merging.py)")
     return rows

@@ -303,6 +303,8 @@ class Simulation:
     """
 
     def __init__(self, shot: Shot, surface: Surface):
+        if shot.physics.model != "jonsson-hast":
+            raise ValueError(f"Simulation runs the paper's model, not {shot.physics.model!r}: use make_simulation")
         self.shot = shot
         self.surface = surface
         self.dynamics = Dynamics.from_shot(shot)

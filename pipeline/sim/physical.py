@@ -41,7 +41,7 @@ RIM_SAMPLES = 8
 SPENT_RADIUS = 2e-5
 # A drop whose terminal speed falls below this has stopped (a contact line does not creep
 # smoothly to rest: it sticks); without it a shrinking drop would crawl on for ever at U -> 0.
-STOP_SPEED = 1e-3  # m/s
+STOP_SPEED = 3e-3  # m/s
 # Elongation (footprint length over width) at and above the pearling capillary number; Podgorski
 # et al. (PRL 2001) show drops about twice as long as wide when their corner starts to shed.
 ELONGATION_MAX = 2.0
@@ -291,8 +291,11 @@ def physical_step(
             if pearl_run[i] >= p[P_PEARL_SPACING] * a and pearl_count[i] < pearl_capacity:
                 shed = p[P_PEARL_FRACTION] * m
                 k = pearl_count[i]
-                pearls[i, k, 0] = qx - hx[i] * a
-                pearls[i, k, 1] = qy - hy[i] * a
+                # Left just behind the tail, clear of the drop's contact line (so it does not
+                # merge straight back): centre distance a + its own radius, and a hair more.
+                behind = 1.02 * (a + (shed / p[P_MASS_PER_A3]) ** (1.0 / 3.0))
+                pearls[i, k, 0] = qx - hx[i] * behind
+                pearls[i, k, 1] = qy - hy[i] * behind
                 pearls[i, k, 2] = shed
                 pearl_count[i] = k + 1
                 m -= shed

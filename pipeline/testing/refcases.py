@@ -150,11 +150,11 @@ def trail_streaks() -> CaseScene:
 
 def shipped_frame() -> CaseScene:
     """Frame 24 of the shipped default shot: dozens of droplets and their trails."""
-    from ..sim.dynamics import Simulation
+    from ..sim.stage import make_simulation
 
     shot = load_shot(scenes_dir() / "default.toml").with_overrides("render", resolution=(48, 48))
     surface = build_surface(shot.surface)
-    sim = Simulation(shot, surface)
+    sim = make_simulation(shot, surface)
     for _ in range(23):
         sim.step_frame()
     return CaseScene(shot=shot, surface=surface.maps(), droplets=sim.frame_arrays(), wetness=sim.wetness.copy())
