@@ -293,6 +293,8 @@ def test_positions_at_10_substeps_are_within_a_quarter_radius_of_160():
     tables = {}
     for substeps in (10, 160):
         shot = shot_of(
+            # Merging and pearls off: they are events whose timing moves with dt, not integration error.
+            physics={"wetting": True, "trail_attraction": 0.3},
             surface={**base, "size": [0.4, 0.4]},
             droplets={"count": 40, "radius": [0.0015, 0.004], "region": [[0.05, 0.95], [0.55, 0.95]]},
             shot={"frames": 12, "substeps": substeps},
