@@ -35,14 +35,6 @@ numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
-    """The unit normal N at (u, v): the bilinear interpolation, normalised (model.md section 2)."""
-    nx, ny, nz = bilinear_normal(normals, u, v)
-    inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
-    return nx * inv, ny * inv, nz * inv
-
-
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def gram_schmidt(
     fx: float, fy: float, fz: float, nx: float, ny: float, nz: float

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..io.images import read_image
-from .dynamics import bilinear_normal
+from .sampling import bilinear_normal
 from .surface import relative_luminance
 from .trail import FASTMATH
 

@@ -22,7 +22,8 @@ import math
 import numba
 import numpy as np
 
-from .sampling import bilinear_normal
+from .fields import footprint_bumpiness, sample_scalar
+from .sampling import sample_normal
 from .trail import FASTMATH
 
 # Indices into the parameter vector handed to the kernel (one float64 array keeps the numba
@@ -48,55 +49,6 @@ ELONGATION_MAX = 2.0
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _bilinear(field: np.ndarray, u: float, v: float) -> float:
-    """A (rows, cols) map at (u, v): texel convention and clamping of `dynamics.bilinear_normal`."""
-    rows = field.shape[0]
-    cols = field.shape[1]
-    fx = min(max(u * cols - 0.5, 0.0), cols - 1.0)
-    fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
-    c0 = int(fx)
-    r0 = int(fy)
-    c1 = min(c0 + 1, cols - 1)
-    r1 = min(r0 + 1, rows - 1)
-    tx = fx - c0
-    ty = fy - r0
-    top = field[r0, c0] * (1.0 - tx) + field[r0, c1] * tx
-    bottom = field[r1, c0] * (1.0 - tx) + field[r1, c1] * tx
-    return top * (1.0 - ty) + bottom * ty
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _unit_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
-    nx, ny, nz = bilinear_normal(normals, u, v)
-    inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
-    return nx * inv, ny * inv, nz * inv
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def footprint_bumpiness(normals: np.ndarray, u: float, v: float, au: float, av: float, samples: int) -> float:
-    """Mean angle (radians) between the normals on the contact line and their mean (4.1)."""
-    sx = 0.0
-    sy = 0.0
-    sz = 0.0
-    for k in range(samples):
-        phi = 2.0 * math.pi * k / samples
-        nx, ny, nz = _unit_normal(normals, u + au * math.cos(phi), v + av * math.sin(phi))
-        sx += nx
-        sy += ny
-        sz += nz
-    inv = 1.0 / math.sqrt(sx * sx + sy * sy + sz * sz)
-    sx *= inv
-    sy *= inv
-    sz *= inv
-    total = 0.0
-    for k in range(samples):
-        phi = 2.0 * math.pi * k / samples
-        nx, ny, nz = _unit_normal(normals, u + au * math.cos(phi), v + av * math.sin(phi))
-        total += math.acos(min(1.0, nx * sx + ny * sy + nz * sz))
-    return total / samples
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _attraction(wetness, px, py, ux, uy, a, p) -> tuple[float, float]:
     """Wet ground under part of the contact line pulls it that way (4.7): the sum over the rim of
     wetness times the outward direction, each arc weighing gamma dcos ds. Only the part across
@@ -109,7 +61,7 @@ def _attraction(wetness, px, py, ux, uy, a, p) -> tuple[float, float]:
         phi = 2.0 * math.pi * k / RIM_SAMPLES
         cx = math.cos(phi)
         cy = math.sin(phi)
-        wk = _bilinear(wetness, (px + a * cx) / width, (py + a * cy) / height)
+        wk = sample_scalar(wetness, (px + a * cx) / width, (py + a * cy) / height)
         ax += wk * cx
         ay += wk * cy
     arc = p[P_GAMMA] * p[P_ATTRACT] * 2.0 * math.pi * a / RIM_SAMPLES
@@ -135,7 +87,7 @@ def _wet_ahead(wetness, px, py, hx, hy, reach, p) -> float:
         sn = math.sin((k - 1) * 0.25 * math.pi)
         dx = hx * c - hy * sn
         dy = hx * sn + hy * c
-        total += min(1.0, _bilinear(wetness, (px + reach * dx) / width, (py + reach * dy) / height))
+        total += min(1.0, sample_scalar(wetness, (px + reach * dx) / width, (py + reach * dy) / height))
     return total / 3.0
 
 
@@ -153,7 +105,7 @@ def _advance(px, py, ux, uy, m, a, dt, normals, p, wind2, wind_x, wind_y, extra_
     fx = m * p[P_GX] + p[P_DRAG] * (w * a * p[P_HCAP]) * wind2 * wind_x
     fy = m * p[P_GY] + p[P_DRAG] * (w * a * p[P_HCAP]) * wind2 * wind_y
     fz = m * p[P_GZ]
-    nx, ny, nz = _unit_normal(normals, um, vm)
+    nx, ny, nz = sample_normal(normals, um, vm)
     fn = fx * nx + fy * ny + fz * nz
     drive_x = fx - fn * nx
     drive_y = fy - fn * ny
@@ -237,7 +189,7 @@ def physical_step(
         w = 2.0 * a  # contact width
         retention = 0.0
         if p[P_PINNING] > 0.0:
-            factor = _bilinear(affinity, u, v)
+            factor = sample_scalar(affinity, u, v)
             if p[P_FOOTPRINT] > 0.0 and p[P_AFFINITY_BUMP] > 0.0:
                 bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p[P_FOOTPRINT]))
                 factor *= 1.0 + p[P_AFFINITY_BUMP] * bump

@@ -6,6 +6,8 @@ edge texels extend (clamp), as the render's bitmap lookup does. numba, callable 
 
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
 
@@ -37,3 +39,11 @@ def bilinear_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, flo
     ny = w00 * normals[r0, c0, 1] + w01 * normals[r0, c1, 1] + w10 * normals[r1, c0, 1] + w11 * normals[r1, c1, 1]
     nz = w00 * normals[r0, c0, 2] + w01 * normals[r0, c1, 2] + w10 * normals[r1, c0, 2] + w11 * normals[r1, c1, 2]
     return nx, ny, nz
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
+    """The unit normal N at (u, v): the bilinear interpolation, normalised (model.md section 2)."""
+    nx, ny, nz = bilinear_normal(normals, u, v)
+    inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+    return nx * inv, ny * inv, nz * inv
