@@ -331,3 +331,98 @@ def test_same_shot_and_seed_same_bytes_at_any_thread_count(tmp_path):
 def test_radius_follows_the_mass():
     m = droplet_mass(0.002, 70)
     assert contact_radius_from_mass(m, 70) == pytest.approx(0.002, rel=1e-12)
+
+
+def test_beads_move_only_once_merged_past_retention():
+    """Two beads, each just below the critical size on a glass wall, touch: the merged drop is
+    above it and runs; a lone bead of the same size stays."""
+    shot = shot_of(physics={"merging": True, "material": "glass"}, droplets={"count": 0},
+                   rain={"beads": 3, "bead_radius": [0.002, 0.002]}, shot={"frames": 12},
+                   surface={"size": [0.2, 0.4]})
+    a = 0.0015  # below glass's critical radius at 70 degrees on a wall (1.77 mm); two merged: 1.89 mm
+
+    def place(sim):
+        s = sim.state
+        s.x[:] = (0.05, 0.05 + 1.9 * a, 0.15)
+        s.y[:] = 0.3
+        s.stamp_x[:], s.stamp_y[:] = s.x, s.y
+        s.mass[:] = droplet_mass(a, 70)
+        s.radius[:] = a
+        sim.water_in = sim.drop_mass()
+
+    _, tables = simulate(shot, setup=place)
+    first, last = tables[0], tables[-1]
+    assert first["alive"].all() and np.all(np.linalg.norm(first["velocity"], axis=1) == 0)
+    lone = last["id"] == 2
+    assert np.linalg.norm(last["position"][lone][0] - first["position"][2]) == 0.0
+    survivor = last["alive"] & (last["id"] != 2)
+    assert survivor.sum() == 1 and last["mass"][survivor][0] == pytest.approx(2 * droplet_mass(a, 70), rel=1e-12)
+    assert last["uv"][survivor][0, 1] < 0.3 / 0.4 - 0.05  # it ran
+
+
+def test_an_affinity_map_image_sets_where_drops_are_held(tmp_path):
+    """Left half black (no retention), right half white: identical drops run on the left only."""
+    import imageio.v3 as iio
+
+    from pipeline.config import load_shot
+
+    image = np.zeros((32, 32, 3), np.uint8)
+    image[:, 16:] = 255
+    iio.imwrite(tmp_path / "affinity.png", image)
+    (tmp_path / "s.toml").write_text(
+        '[surface]\ntexture = "flat"\nsize = [0.2, 0.2]\n[droplets]\ncount = 20\nradius = [0.0015, 0.0015]\n'
+        'region = [[0.05, 0.95], [0.7, 0.9]]\n[physics]\nmodel = "physical"\nmaterial = "glass"\n'
+        'merging = false\npearls = false\nwetting = false\naffinity_map = "affinity.png"\n[shot]\nframes = 12\n'
+    )
+    shot = load_shot(tmp_path / "s.toml")
+    _, tables = simulate(shot)
+    first, last = tables[0], tables[-1]
+    start = dict(zip(first["id"].tolist(), first["uv"].tolist()))
+    now = dict(zip(last["id"].tolist(), last["uv"].tolist()))
+    moved = {i: i not in now or np.linalg.norm(np.subtract(now[i], uv)) > 1e-4 for i, uv in start.items()}
+    left = [moved[i] for i, uv in start.items() if uv[0] < 0.45]
+    right = [moved[i] for i, uv in start.items() if uv[0] > 0.55]
+    assert left and right and all(left) and not any(right)
+
+
+def test_capillary_channelling_steers_drops_into_grooves_on_a_wall():
+    """On a vertical wall ridges parallel to gravity do not deflect (model.md 3); the capillary
+    term (4.12) pulls a drop on a flank down the height gradient into the groove."""
+    def drift(k: float) -> float:
+        shot = shot_of(
+            physics={"channelling": k, "material": "glass"},
+            surface={"texture": "sine", "size": [0.2, 1.0], "resolution": 2048, "bump_height": 0.004,
+                     "sine_period": 0.02},
+            droplets={"radius": [0.003, 0.003], "region": [[0.5 + 0.003 / 0.2] * 2, [0.9, 0.9]]},
+            shot={"frames": 12},
+        )
+        _, tables = simulate(shot)
+        return float(tables[-1]["uv"][0, 0] - tables[0]["uv"][0, 0]) * 0.2
+
+    assert abs(drift(0.0)) < 1e-6
+    moved = drift(2.0)
+    assert abs(moved) > 5e-4
+
+
+def test_a_sliding_drop_lengthens_along_its_heading():
+    shot = shot_of(physics={"material": "glass"}, droplets={"radius": [0.004, 0.004]}, surface={"size": [1.0, 4.0]},
+                   shot={"frames": 12})
+    _, tables = simulate(shot)
+    assert tables[0]["elongation"][0] == 1.0
+    last = tables[-1]
+    v = last["velocity"][0]
+    assert last["elongation"][0] > 1.2
+    np.testing.assert_allclose(last["heading"][0], v / np.linalg.norm(v), atol=1e-12)
+    # Round at the same volume: the frame's radius is the cap of the drop's mass.
+    assert droplet_mass(last["radius"][0], 70) == pytest.approx(last["mass"][0], rel=1e-12)
+
+
+def test_the_render_draws_the_shrinking_drop_smaller():
+    from pipeline.render.frame import frame_data
+
+    shot = shot_of(physics={"wetting": True, "film_thickness": 2e-5}, surface={"size": [1.0, 4.0]},
+                   droplets={"radius": [0.005, 0.005]}, shot={"frames": 49})
+    sim, tables = simulate(shot)
+    maps = build_surface(shot.surface).maps()
+    spheres = [frame_data(shot, maps, t, sim.wetness).radii[0] for t in (tables[0], tables[-1])]
+    assert spheres[1] < 0.9 * spheres[0]
