@@ -80,6 +80,10 @@ NUMBERS = [
     ("[light]\nwindow_position = [nan, 0.0, 0.0]\n", "light.window_position[0]"),
     ("[light]\nsun_direction = [0.0, inf, 1.0]\n", "light.sun_direction[1]"),
     ("[light]\nwindow_size = [0.0, 1.0]\n", "light.window_size[0]"),
+    ('[physics]\nmodel = "physical"\nwind = [inf, 0.0, 0.0]\n', "physics.wind[0]"),
+    ('[physics]\nmodel = "physical"\ntheta_a = 30.0\ntheta_r = 40.0\n', "physics.theta_r"),
+    ("[rain]\nrate = nan\n", "rain.rate"),
+    ("[trail]\ndrying_time = 0.0\n", "trail.drying_time"),
 ]
 
 
