@@ -34,7 +34,7 @@ setup: system $(VENV)/.installed
 
 # The main job: the default shot rendered at a preview preset (about a minute on 2 cores);
 # frames, PNG previews and a contact sheet land in outputs/default/frames/.
-DEMO_RENDER ?= --resolution 640x360 --spp 32 --preview
+DEMO_RENDER ?= --resolution 640x360 --spp 32 --preview --denoise
 demo: setup
 	$(BIN)/droplets render $(SHOT) $(DEMO_RENDER)
 

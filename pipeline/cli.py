@@ -249,6 +249,8 @@ def _render_overrides(shot: Shot, args: argparse.Namespace) -> Shot:
         if args.variant not in ("auto", "cuda", "llvm", "scalar"):
             raise InputError(f"--variant: unknown variant {args.variant!r} (choose one of auto, cuda, llvm, scalar)")
         overrides["variant"] = args.variant
+    if getattr(args, "denoise", None) is not None:  # part of the render key: toggling it re-renders
+        overrides["denoise"] = args.denoise
     if not overrides:
         return shot
     try:
@@ -291,6 +293,10 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
         sim = _simulation_folder(args.sim, f"--sim {args.sim}") if args.sim is not None else out
     frames = parse_frames(args.frames, shot.shot.frames)
     check_resources(shot, out, render=True)
+    if shot.render.denoise:  # pyoidn missing or broken: say so before anything is simulated
+        from .render.denoise import oidn_version
+
+        oidn_version()
     variant = choose_variant(shot.render.variant)
     if not given.is_dir() and args.sim is None:
         ensure_simulation(shot, sim, max(frames), progress)
@@ -313,9 +319,13 @@ def cmd_render(args: argparse.Namespace) -> int:
         progress=_progress_bar(f"render {job.shot.shot.name}"), sim=job.sim,
     )
     per_frame = sum(result.seconds) / max(len(result.seconds), 1)
+    denoising = (
+        f", {sum(result.denoise_seconds) / len(result.denoise_seconds):.2f} s of it denoising"
+        if result.denoise_seconds else ""
+    )
     print(
         f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
-        f"({per_frame:.2f} s/frame, {job.variant}), {len(result.skipped)} already there"
+        f"({per_frame:.2f} s/frame{denoising}, {job.variant}), {len(result.skipped)} already there"
         + (f", {len(result.stale)} made from other settings rendered again" if result.stale else "")
     )
     if result.contact_sheet is not None:
@@ -370,6 +380,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", type=Path, metavar="DIR", help="render the simulation in DIR (never simulate)")
     p.add_argument("--overwrite", action="store_true", help="render frames that already exist again")
     p.add_argument("--preview", action="store_true", help="also write sRGB PNG previews and a contact sheet")
+    p.add_argument(
+        "--denoise", action=argparse.BooleanOptionalAction, default=None,
+        help="denoise frames with Intel Open Image Denoise, keeping the noisy beauty as the EXR layer "
+        "`noisy` (default: the shot's render.denoise)",
+    )
     p.set_defaults(func=cmd_render)
 
     p = sub.add_parser("doctor", help="print the variants, LLVM, GPU, threads and versions found")

@@ -24,7 +24,12 @@ from .errors import InputError
 from .geometry import surface_frame
 from .io.images import ImageError, read_image
 
-BUILTIN_TEXTURES = ("brick", "gravel", "grass", "flat", "sine")
+PROCEDURAL_TEXTURES = ("brick_wall", "plaster", "stone", "patterned_glass")
+"""Built-ins with their own colour and height (pipeline/sim/textures.py), seeded from shot.seed."""
+BUILTIN_TEXTURES = (*PROCEDURAL_TEXTURES, "brick", "gravel", "grass", "flat", "sine")
+DEFAULT_TEXTURE = "brick_wall"
+# The PBR texture set of [surface] (image paths relative to the shot file).
+PBR_KEYS = ("base_color", "height_map", "normal_map", "roughness_map")
 
 # Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
 SIMULATION_VERSION = 1
@@ -69,8 +74,9 @@ class ShotSection(_Section):
 
 
 class SurfaceSection(_Section):
-    texture: str = "brick"
-    """Built-in name (brick, gravel, grass, flat, sine) or an image path relative to the shot file."""
+    texture: str = DEFAULT_TEXTURE
+    """Built-in name (procedural: brick_wall, plaster, stone, patterned_glass; photos: brick, gravel,
+    grass; flat, sine) or an image path relative to the shot file (a photo: luminance is height)."""
     size: tuple[Annotated[float, Field(ge=0.001, le=100)], Annotated[float, Field(ge=0.001, le=100)]] = (0.4, 0.4)
     """[W, H] of the surface in metres (W across, H up the slope)."""
     tilt: float = Field(90.0, ge=0, le=90)
@@ -82,7 +88,36 @@ class SurfaceSection(_Section):
     sine_period: float = Field(0.02, ge=1e-4, le=100)
     """Period in metres of the ridges of the built-in `sine` texture."""
     resolution: int = Field(512, ge=8, le=8192)
-    """Texels on the longer side of the built-in `flat` and `sine` textures."""
+    """Texels on the longer side of the built-in procedural, `flat` and `sine` textures."""
+    invert_height: bool = False
+    """Flip the luminance-as-height of a photo (texture path, photo built-in or base_color alone)."""
+    base_color: str | None = None
+    """PBR set: colour image (sRGB unless EXR); replaces `texture`."""
+    height_map: str | None = None
+    """PBR set: grey height image, h = bump_height * (grey - mean); needs base_color."""
+    normal_map: str | None = None
+    """PBR set: tangent-space RGB normal image (not with height_map); needs base_color."""
+    normal_convention: Literal["opengl", "directx"] = "opengl"
+    """Green axis of normal_map: `opengl` (+y up the image) or `directx` (green flipped)."""
+    roughness_map: str | None = None
+    """PBR set: grey roughness image (alpha); replaces trail.dry_roughness; needs base_color."""
+
+    @model_validator(mode="after")
+    def _texture_set(self) -> SurfaceSection:
+        if self.normal_map and self.height_map:
+            raise ValueError("normal_map: cannot be combined with height_map (give one of them)")
+        for key in PBR_KEYS[1:]:
+            if getattr(self, key) and not self.base_color:
+                raise ValueError(f"{key}: needs base_color (the colour image of the texture set)")
+        if self.base_color and self.texture != DEFAULT_TEXTURE:
+            raise ValueError(
+                f"texture: {self.texture!r} cannot be combined with base_color (a PBR set replaces the texture)"
+            )
+        if self.invert_height and (self.height_map or self.normal_map):
+            raise ValueError("invert_height: applies to luminance-as-height only, not with height_map/normal_map")
+        if self.invert_height and not self.base_color and self.texture in PROCEDURAL_TEXTURES:
+            raise ValueError(f"invert_height: the built-in {self.texture!r} has its own height field")
+        return self
 
 
 class DropletsSection(_Section):
@@ -254,6 +289,8 @@ class TrailSection(_Section):
     """Roughness (alpha) of the dry surface."""
     wet_darkening: UnitInterval = 0.25
     """Fraction by which a fully wet surface darkens its base colour."""
+    wet_coat: UnitInterval = 1.0
+    """Strength of the clear water-film coat where fully wet (follows W as it dries; 0 = no coat)."""
     drying_time: float | None = Field(None, gt=0, le=1e6)
     """Time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11); none = permanent."""
 
@@ -274,9 +311,14 @@ class RenderSection(_Section):
     """Path depth; light through a droplet and back needs at least 8."""
     aovs: bool = False
     """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
-    droplet_geometry: Literal["auto", "spheres", "mesh"] = "auto"
-    """Droplet pool: analytic `spheres`, or one merged `mesh` (144 flat-shaded triangles per
-    droplet; faster for many droplets); auto: spheres up to 64 droplets, the mesh above."""
+    denoise: bool = False
+    """Denoise each frame with Intel Open Image Denoise (albedo and normal AOVs as guides); the
+    noisy beauty stays in the EXR as the layer `noisy`."""
+    droplet_geometry: Literal["auto", "caps", "spheres", "mesh"] = "auto"
+    """Droplet pool: `caps`, one merged mesh of smooth caps shaped by the simulation (lengthened
+    along the heading, narrower rear, volume kept; round without shape state); analytic, round
+    `spheres`; or one merged `mesh` of round low-poly spheres (144 flat-shaded triangles per
+    droplet); auto: caps."""
     transparent_shadows: bool = True
     """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
     Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""
@@ -419,6 +461,10 @@ class Shot(_Section):
         tex = self.texture_path()
         if tex is not None:
             data["texture_sha256"] = hashlib.sha256(tex.read_bytes()).hexdigest()
+        for key in PBR_KEYS:
+            image = getattr(self.surface, key)
+            if image:
+                data[f"{key}_sha256"] = _sha256_or_none(Path(image))
         if self.physics.affinity_map:
             data["affinity_map_sha256"] = _sha256_or_none(Path(self.physics.affinity_map))
         blob = json.dumps(data, sort_keys=True).encode()
@@ -550,6 +596,12 @@ def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Sho
         if texture_required:
             _check_image(tex, path, "surface.texture")
         shot = shot.with_overrides("surface", texture=str(tex))
+    for key in PBR_KEYS:
+        if getattr(shot.surface, key):
+            image = _resolve(base / getattr(shot.surface, key), path, f"surface.{key}")
+            if texture_required:
+                _check_image(image, path, f"surface.{key}")
+            shot = shot.with_overrides("surface", **{key: str(image)})
     if shot.physics.affinity_map:
         amap = _resolve(base / shot.physics.affinity_map, path, "physics.affinity_map")
         _check_image(amap, path, "physics.affinity_map")

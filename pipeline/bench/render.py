@@ -65,15 +65,11 @@ def _random_droplets(
 
 
 def _scaling(
-    shot, surface, count: int, geometry: str, spp: int, same_cover: bool = False
+    shot, surface, count: int, geometry: str, spp: int, same_cover: bool = False, tess=None
 ) -> tuple[float, float]:
     """(seconds per frame: update + render, seconds to build the scene) for `count` droplets;
     `same_cover` shrinks them so they cover as much of the surface as DROPLET_COUNTS[0] do."""
-    import mitsuba as mi
-
     from ..render.frame import FrameData
-    from ..render.scene import scene_dict
-    from ..render.update import FrameUpdater
 
     rng = np.random.default_rng(1)
     frames = []
@@ -81,7 +77,34 @@ def _scaling(
         centres, radii = _random_droplets(shot, count, rng)
         if same_cover:  # keep the covered area (and so the light paths through water) fixed
             centres, radii = _random_droplets(shot, count, rng, math.sqrt(DROPLET_COUNTS[0] / count))
-        frames.append(FrameData(centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo))
+        # Sliding drops for the caps: elongation 1..2, headings anywhere in the surface's plane.
+        x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
+        turn = rng.uniform(0, 2 * np.pi, count)[:, None]
+        frames.append(
+            FrameData(
+                centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo,
+                coat=np.zeros((64, 64), np.float32) if shot.trail.wet_coat > 0 else None,
+                elongation=rng.uniform(1.0, 2.0, count),
+                heading=np.cos(turn) * x_axis + np.sin(turn) * v_axis,
+            )
+        )
+    from ..render import scene as scene_module
+
+    kept = scene_module.CAP_TESSELLATION
+    if tess is not None:  # a lever of the caps' tessellation, for this measurement only
+        scene_module.CAP_TESSELLATION = tess
+    try:
+        return _scaled_frames(shot, surface, frames, count, geometry, spp)
+    finally:
+        scene_module.CAP_TESSELLATION = kept
+
+
+def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int) -> tuple[float, float]:
+    import mitsuba as mi
+
+    from ..render.scene import scene_dict
+    from ..render.update import FrameUpdater
+
     start = time.perf_counter()
     shot = shot.with_overrides("render", droplet_geometry=geometry)
     scene = mi.load_dict(scene_dict(shot, surface, frames[0], count))
@@ -173,7 +196,7 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
 
     from ..sim.surface import build_surface
 
-    surface = build_surface(base_shot.surface).maps()
+    surface = build_surface(base_shot.surface, seed=base_shot.shot.seed).maps()
     print(f"  droplet scaling at {SPP} spp (update + render per frame), spheres vs one merged mesh:")
     base: dict[str, float] = {}
     for geometry in ("spheres", "mesh"):
@@ -191,3 +214,49 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
             per_frame, _ = _scaling(base_shot, surface, count, geometry, SPP, same_cover=True)
             ratio = per_frame / base[geometry]
             print(f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame ({ratio:.2f}x of 10)")
+    bench_caps_scaling(shot_path, resolution)
+
+
+def caps_levers():
+    """The caps' tessellation levers measured by `bench_caps_scaling`: (label, tessellation)."""
+    from ..render.scene import CAP_TESSELLATION, CapTessellation
+
+    r, k = CAP_TESSELLATION.rings, CAP_TESSELLATION.segments
+    return (
+        (f"caps {r}x{k} smooth normals", CapTessellation(r, k, True)),
+        (f"caps {r}x{k} flat facets", CapTessellation(r, k, False)),
+        (f"caps {2 * r}x{2 * k} flat facets", CapTessellation(2 * r, 2 * k, False)),
+        (f"caps {r // 2}x{k // 2} smooth normals", CapTessellation(r // 2, k // 2, True)),
+    )
+
+
+def bench_caps_scaling(shot_path: Path | None = None, resolution=RESOLUTION) -> None:
+    """Issue 9: caps (cap only, closed by its base) against the full low-poly sphere mesh and the
+    analytic spheres, per lever: seconds per frame for 10 .. 10000 drops at constant coverage."""
+    from ..render.scene import MESH_RINGS, MESH_SEGMENTS
+    from ..render.variants import choose_variant
+    from ..sim.surface import build_surface
+    from ..testing.checkout import scenes_dir
+
+    shot_path = scenes_dir() / "default.toml" if shot_path is None else shot_path
+    import mitsuba as mi
+
+    mi.set_variant(choose_variant("auto"))
+    shot = load_shot(shot_path).with_overrides("render", resolution=tuple(resolution))
+    surface = build_surface(shot.surface, seed=shot.shot.seed).maps()
+    print(f"  caps at {SPP} spp, {resolution[0]}x{resolution[1]}, constant coverage (update + render per frame):")
+    levers = [(label, "caps", tess, tess.triangles) for label, tess in caps_levers()]
+    levers.append((f"full sphere mesh {MESH_RINGS}x{MESH_SEGMENTS} flat", "mesh", None, 2 * MESH_RINGS * MESH_SEGMENTS))
+    levers.append(("analytic spheres", "spheres", None, 0))
+    for label, geometry, tess, tris in levers:
+        figures = []
+        for count in DROPLET_COUNTS:
+            if geometry == "spheres" and count > 1000:
+                continue  # thousands of sphere shapes: minutes per frame here, not a contender
+            cover = count != DROPLET_COUNTS[0]
+            per_frame, _ = _scaling(shot, surface, count, geometry, SPP, same_cover=cover, tess=tess)
+            figures.append((count, per_frame))
+        base = figures[0][1]
+        cells = ", ".join(f"{c}: {t:.3f} s ({t / base:.2f}x)" for c, t in figures)
+        print(f"    {label:30s} {tris:4d} tri/drop  {cells}")
+    print(f"  target: {DROPLET_COUNTS[-1]} drops within 2x the frame time of {DROPLET_COUNTS[0]} at constant coverage")

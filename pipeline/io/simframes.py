@@ -46,6 +46,10 @@ class ShotPaths:
         return self.sim / "albedo.exr"
 
     @property
+    def roughness(self) -> Path:
+        return self.sim / "roughness.exr"
+
+    @property
     def manifest(self) -> Path:
         return self.sim / "manifest.json"
 
@@ -91,6 +95,8 @@ class SurfaceMaps:
     """Linear RGB base colour, float32 (H, W, 3)."""
     normal_map: np.ndarray
     """Encoded tangent-space normal map (n_ts + 1) / 2, float32 (H, W, 3), +x = +u, +y = +v."""
+    roughness: np.ndarray | None = None
+    """Dry roughness (alpha) map, float32 (H, W), from surface.roughness_map; None: trail.dry_roughness."""
 
 
 def write_surface_maps(paths: ShotPaths, maps: SurfaceMaps) -> None:
@@ -98,6 +104,10 @@ def write_surface_maps(paths: ShotPaths, maps: SurfaceMaps) -> None:
     write_exr(paths.normals, {"RGB": maps.normal_map.astype(np.float32)},
               {"encoding": "(n_ts + 1) / 2, +x = +u, +y = +v"})
     write_exr(paths.albedo, {"RGB": maps.albedo.astype(np.float32)}, {"encoding": "linear Rec.709"})
+    if maps.roughness is not None:
+        write_exr(paths.roughness, {"Y": maps.roughness.astype(np.float32)}, {"encoding": "roughness alpha"})
+    else:
+        paths.roughness.unlink(missing_ok=True)  # a stale map of an earlier simulation must not be read
 
 
 def read_surface_maps(paths: ShotPaths) -> SurfaceMaps:
@@ -107,6 +117,11 @@ def read_surface_maps(paths: ShotPaths) -> SurfaceMaps:
             maps[name] = read_exr_rgb(path)
         except Exception as exc:
             raise _damaged(path, exc) from None
+    if paths.roughness.exists():
+        try:
+            maps["roughness"] = read_exr(paths.roughness)[0]["Y"]
+        except Exception as exc:
+            raise _damaged(paths.roughness, exc) from None
     return SurfaceMaps(**maps)
 
 

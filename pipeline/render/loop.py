@@ -65,13 +65,16 @@ def frame_is_current(path: Path, keys: FrameKeys) -> bool:
 
 
 def frame_attributes(
-    shot: Shot, frame: int, spp: int, seed: int, variant: str, keys: FrameKeys | None = None
+    shot: Shot, frame: int, spp: int, seed: int, variant: str, keys: FrameKeys | None = None,
+    denoised: str | None = None,
 ) -> dict[str, Any]:
+    """The header of a frame; `denoised`: what denoised it (e.g. 'oidn 2.5.1'), None if nothing did."""
     import mitsuba as mi
 
     made_from = {} if keys is None else {"simulationKey": keys.simulation, "renderKey": keys.render}
     return {
         **made_from,
+        **({} if denoised is None else {"denoised": denoised}),
         "chromaticities": chromaticities(),
         "shot": shot.shot.name,
         "frame": int(frame),
@@ -83,14 +86,24 @@ def frame_attributes(
     }
 
 
-def exr_channels(image: np.ndarray, mask: np.ndarray | None) -> dict[str, np.ndarray]:
+def exr_channels(
+    image: np.ndarray, mask: np.ndarray | None, denoised: np.ndarray | None = None, aovs: bool | None = None
+) -> dict[str, np.ndarray]:
     """Name the rendered tensor's channels as compositing tools expect.
 
     image: (H, W, 4) RGBA, or (H, W, 11) RGBA + depth, sh_normal xyz, albedo rgb (the `aov`
-    integrator's order). mask: (H, W) droplet coverage or None.
+    integrator's order). mask: (H, W) droplet coverage or None. denoised: (H, W, 3) RGB or None;
+    given, it is the main RGB (alpha stays the render's) and the noisy beauty becomes the layer
+    `noisy.R/G/B`. aovs: write the AOVs (default: when the image has them).
     """
-    channels = {"RGBA": image[..., :4].astype(np.float16)}
-    if image.shape[-1] > 4:
+    aovs = image.shape[-1] > 4 if aovs is None else aovs and image.shape[-1] > 4
+    if denoised is None:
+        channels = {"RGBA": image[..., :4].astype(np.float16)}
+    else:
+        channels = {"RGBA": np.concatenate([denoised[..., :3], image[..., 3:4]], axis=-1).astype(np.float16)}
+        for i, c in enumerate("RGB"):
+            channels[f"noisy.{c}"] = image[..., i].astype(np.float16)
+    if aovs:
         alpha = image[..., 3]
         depth = image[..., 4].astype(np.float32)
         # The film averages depth over all of a pixel's samples, misses counting 0: dividing by
@@ -160,6 +173,9 @@ CUDA_PASS_SPP = 64
 # frame number a shot may have (config: frames <= 100 000), so no two (frame, pass) pairs share
 # a seed (Mitsuba combines the seed with each lane's index into that lane's random stream).
 PASS_SEED_STRIDE = 2**17
+# Samples per pixel of the denoiser's albedo and normal guides when render.aovs is off (at most
+# the frame's spp): they vary only across edges, so a few samples antialias them.
+GUIDE_SPP = 8
 
 
 def sample_passes(
@@ -194,6 +210,9 @@ class RenderResult:
     stale: list[int] = field(default_factory=list)
     """Frames that were there but made from another simulation or other settings: rendered again."""
     seconds: list[float] = field(default_factory=list)
+    """Per rendered frame: render (and denoise) time, without the write that overlaps the next frame."""
+    denoise_seconds: list[float] = field(default_factory=list)
+    """Per rendered frame, with render.denoise: the part of `seconds` spent denoising (guides + OIDN)."""
     variant: str = ""
     previews: list[Path] = field(default_factory=list)
     contact_sheet: Path | None = None
@@ -223,6 +242,12 @@ class ShotRenderer:
         self.pool_size = max((int(read_droplets(sim.droplets(f))["alive"].sum()) for f in frames), default=0)
         first = self.frame_data(frames[0])
         self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
+        # Denoising needs albedo and normal guides. Without render.aovs they come from a pass of
+        # their own (`denoise_guides`): wrapping the beauty's integrator in `aov` measured 4x slower
+        # (640x360, 32 spp: 8.9 s against 2.1 s plain + 1.0 s for an aov-only pass at 32 spp).
+        self._guide_integrator = None
+        if shot.render.denoise and not shot.render.aovs:
+            self._guide_integrator = mi.load_dict({"type": "aov", "aovs": "n:sh_normal,alb:albedo"})
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
         self._pending: tuple[int, Future] | None = None
         # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
@@ -288,6 +313,18 @@ class ShotRenderer:
         finally:
             dr.set_thread_count(threads)
 
+    def denoise_guides(self, image: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        """(albedo, normal), each (H, W, 3) float32, of the frame the scene is at: the AOVs of
+        `image` when it has them, else a pass of the `aov` integrator alone at GUIDE_SPP (a power
+        of two up to SMALL_PASS_SPP, so byte-identical on every run and thread count)."""
+        if image.shape[-1] >= 11:
+            return image[..., 8:11], image[..., 5:8]
+        if self._guide_integrator is None:
+            raise ValueError("denoise_guides: the renderer was built without render.denoise")
+        spp = 1 << (min(GUIDE_SPP, self.shot.render.spp).bit_length() - 1)
+        guides = np.array(self.mi.render(self.scene, integrator=self._guide_integrator, spp=spp, seed=seed))
+        return guides[..., 3:6].astype(np.float32), guides[..., 0:3].astype(np.float32)
+
     def droplet_mask(self) -> np.ndarray:
         """Fraction of each pixel's primary rays (n x n stratified) that hit a droplet first."""
         from .integrators import droplet_coverage
@@ -315,6 +352,11 @@ def render_shot(
     result.skipped = [f for f in frames if f not in todo]
     result.stale = [f for f in todo if not overwrite and paths.frame(shot.shot.name, f).exists()]
     _remove_stale_partials(paths)
+    denoiser = None
+    if shot.render.denoise and todo:  # pyoidn missing: one line before any bar or frame
+        from .denoise import denoise, oidn_version
+
+        denoiser = f"oidn {oidn_version()}"
     if progress is not None:
         progress(0, len(todo))
     if todo:
@@ -328,12 +370,20 @@ def render_shot(
             for done, frame in enumerate(todo, start=1):
                 start = time.perf_counter()
                 image = renderer.render_frame(frame, spp=spp, seed=frame)
+                denoised = None
+                if denoiser is not None:
+                    started = time.perf_counter()
+                    albedo, normal = renderer.denoise_guides(image, frame)
+                    denoised = denoise(image[..., :3], albedo, normal)
+                    result.denoise_seconds.append(time.perf_counter() - started)
                 mask = renderer.droplet_mask() if shot.render.aovs else None
                 if done < len(todo):
                     renderer.prefetch(todo[done], io)
                 if writing is not None:
                     writing.result()  # one frame in flight at most; raises what the write raised
-                writing = io.submit(_write_frame, shot, paths, frame, image, mask, spp, variant, preview, keys)
+                writing = io.submit(
+                    _write_frame, shot, paths, frame, image, mask, spp, variant, preview, keys, denoised, denoiser
+                )
                 result.rendered.append(frame)
                 result.seconds.append(time.perf_counter() - start)
                 if progress is not None and done < len(todo):
@@ -350,12 +400,14 @@ def render_shot(
 
 def _write_frame(
     shot: Shot, paths: ShotPaths, frame: int, image: np.ndarray, mask, spp: int, variant: str, preview: bool,
-    keys: FrameKeys,
+    keys: FrameKeys, denoised: np.ndarray | None = None, denoiser: str | None = None,
 ) -> None:
     out = paths.frame(shot.shot.name, frame)
-    write_exr(out, exr_channels(image, mask), frame_attributes(shot, frame, spp, frame, variant, keys))
+    channels = exr_channels(image, mask, denoised, aovs=shot.render.aovs)
+    write_exr(out, channels, frame_attributes(shot, frame, spp, frame, variant, keys, denoiser))
     if preview:
-        write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(image[..., :3]))
+        rgb = image[..., :3] if denoised is None else denoised
+        write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(rgb))
 
 
 def _previews_for(shot: Shot, paths: ShotPaths, frames: Sequence[int]) -> list[Path]:

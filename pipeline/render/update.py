@@ -1,6 +1,7 @@
 """Per-frame in-place updates of one loaded scene (platform.md: never reload per frame).
 
-`FrameUpdater` moves the droplet pool (sphere transforms, or the merged mesh's vertex positions)
+`FrameUpdater` moves the droplet pool (sphere transforms, or the merged mesh's vertex positions,
+and the caps mesh's normals)
 and swaps the trail-driven roughness and base-colour data through `mi.traverse` /
 `params.update()`: data, not code, so nothing recompiles after frame 1.
 """
@@ -15,17 +16,20 @@ from .scene import (
     DROPS_MESH_ID,
     PARK_RADIUS,
     SURFACE_ID,
+    caps_positions,
     drop_key,
     droplet_geometry,
     mesh_positions,
     park_centre,
     scalar_transform,
+    set_buffer,
     sphere_matrix,
     to_mitsuba_rows,
 )
 
 ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
 BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
+COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; only when trail.wet_coat > 0
 
 
 class FrameUpdater:
@@ -39,8 +43,11 @@ class FrameUpdater:
         self._park_centre = park_centre(shot)
         self._parked = sphere_matrix(self._park_centre, PARK_RADIUS)
         self._placed = pool_size  # force every sphere to be written on the first update
-        drops = f"{DROPS_MESH_ID}.vertex_positions" if self.geometry == "mesh" else f"{drop_key(0)}.to_world"
-        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, *((drops,) if pool_size else ())):
+        merged = self.geometry in ("mesh", "caps")
+        drops = f"{DROPS_MESH_ID}.vertex_positions" if merged else f"{drop_key(0)}.to_world"
+        self.coat = shot.trail.wet_coat > 0
+        coat = (COAT_KEY,) if self.coat else ()
+        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *((drops,) if pool_size else ())):
             if key not in self.params:
                 raise KeyError(f"scene has no parameter {key!r}")
 
@@ -49,7 +56,14 @@ class FrameUpdater:
         if n > self.pool_size:
             raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} spheres")
         p = self.params
-        if self.geometry == "mesh" and self.pool_size:
+        if self.geometry == "caps":
+            if self.pool_size:
+                # Positions and normals are data: the BVH is rebuilt, no kernel recompiles.
+                positions, normals = caps_positions(self.shot, frame, self.pool_size)
+                set_buffer(p, f"{DROPS_MESH_ID}.vertex_positions", positions)
+                if len(normals):
+                    set_buffer(p, f"{DROPS_MESH_ID}.vertex_normals", normals)
+        elif self.geometry == "mesh" and self.pool_size:
             # Moving vertices is data, not code: the BVH is rebuilt, no kernel recompiles.
             p[f"{DROPS_MESH_ID}.vertex_positions"] = mi.Float(
                 mesh_positions(frame, self.pool_size, self._park_centre)
@@ -63,4 +77,6 @@ class FrameUpdater:
         self._placed = n
         p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
         p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
+        if self.coat and frame.coat is not None:
+            p[COAT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.coat))
         p.update()

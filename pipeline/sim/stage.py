@@ -57,7 +57,7 @@ def simulate_shot(
     if paths.manifest.exists():
         paths.manifest.unlink()  # the folder is incomplete until the new manifest lands
     write_text(paths.shot_file, shot.to_toml())
-    surface = build_surface(shot.surface)
+    surface = build_surface(shot.surface, seed=shot.shot.seed)
     write_surface_maps(paths, surface.maps())
     sim = make_simulation(shot, surface)
     start = time.perf_counter()

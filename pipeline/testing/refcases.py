@@ -95,7 +95,7 @@ def dry(shot: Shot) -> np.ndarray:
 def scene_of(shot: Shot, droplets: dict | None = None, wetness: np.ndarray | None = None) -> CaseScene:
     return CaseScene(
         shot=shot,
-        surface=build_surface(shot.surface).maps(),
+        surface=build_surface(shot.surface, seed=shot.shot.seed).maps(),
         droplets=droplets if droplets is not None else place_droplets(shot, [], []),
         wetness=wetness if wetness is not None else dry(shot),
     )
@@ -153,7 +153,7 @@ def shipped_frame() -> CaseScene:
     from ..sim.stage import make_simulation
 
     shot = load_shot(scenes_dir() / "default.toml").with_overrides("render", resolution=(48, 48))
-    surface = build_surface(shot.surface)
+    surface = build_surface(shot.surface, seed=shot.shot.seed)
     sim = make_simulation(shot, surface)
     for _ in range(23):
         sim.step_frame()

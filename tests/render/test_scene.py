@@ -63,7 +63,7 @@ def test_scene_dict_plugins_sizes_and_transforms(render_variant):
     from pipeline.geometry import centre_depth, sphere_radius
     from pipeline.render.scene import PARK_RADIUS, drop_key, scene_dict
 
-    shot = small_shot(droplets={"contact_angle": 60.0})
+    shot = small_shot(droplets={"contact_angle": 60.0}, render={"droplet_geometry": "spheres"})
     surface = build_surface(shot.surface)
     radii = np.array([0.002, 0.004])
     first = first_frame(shot, surface, [[0.3, 0.7], [0.6, 0.2]], radii)
@@ -247,7 +247,7 @@ def in_memory_hit(kernel: dict) -> bool:
     return bool(kernel["cache_hit"]) and not kernel["cache_disk"]
 
 
-@pytest.mark.parametrize("geometry", ["spheres", "mesh"])
+@pytest.mark.parametrize("geometry", ["spheres", "mesh", "caps"])
 def test_nothing_recompiles_after_the_first_frame(render_variant, tmp_path, geometry):
     import drjit as dr
 
@@ -386,9 +386,9 @@ def test_merged_mesh_pool_places_droplets_like_the_spheres(render_variant):
             np.linalg.norm(verts[i] - first.centres[i], axis=-1), first.radii[i], rtol=1e-5
         )
     np.testing.assert_allclose(np.linalg.norm(verts[2] - park_centre(shot), axis=-1), PARK_RADIUS, rtol=1e-3)
-    # auto: analytic spheres for the pools the shipped shots need, the mesh for big ones.
+    # auto: the caps (shaped by the simulation's state, tests/render/test_shapes.py) at any size.
     auto = small_shot()
-    assert droplet_geometry(auto, 40) == "spheres" and droplet_geometry(auto, 1000) == "mesh"
+    assert droplet_geometry(auto, 40) == "caps" and droplet_geometry(auto, 1000) == "caps"
 
     # Both pools render the same droplet alike (the mesh's facets are sub-pixel here) ...
     assert pool_mismatch("mesh", 1.0) < 0.35  # flat facets: ~0.24 here
@@ -436,3 +436,42 @@ def test_sunlit_droplets_are_not_black(render_variant):
     assert sunlit_drop_brightness(True) > 0.5
     # Mitsuba's `path` (glass blocks shadow rays): the same check sees the black drop.
     assert sunlit_drop_brightness(False) < 0.4
+
+
+def coat_sharpness(wet_coat: float) -> float:
+    """How much a fully wet stripe under the window outshines the same pixels dry, over the same
+    ratio off the stripe, with roughness and colour the same wet and dry: only the coat differs."""
+    shot = small_shot(
+        surface={"texture": "flat", "resolution": 32},
+        trail={"wet_roughness": 0.6, "dry_roughness": 0.6, "wet_darkening": 0.0, "wet_coat": wet_coat},
+    )
+    surface = build_surface(shot.surface)
+    wet = np.zeros((64, 64), np.float32)
+    wet[:, 16:48] = 1.0  # u in [0.25, 0.75]
+    wet_img = render_single(shot, surface, [], [], wetness=wet).mean(axis=-1)
+    dry_img = render_single(shot, surface, [], []).mean(axis=-1)
+    h, w = wet_img.shape
+    half = 0.94 * h / 2
+    cols = (np.arange(w) + 0.5 - w / 2) / (2 * half) + 0.5
+    rows = slice(int(h / 2 - 0.8 * half), int(h / 2 + 0.8 * half))
+    on = (cols > 0.3) & (cols < 0.7)
+    off = ((cols > 0.06) & (cols < 0.2)) | ((cols > 0.8) & (cols < 0.94))
+    ratio = wet_img[rows] / np.maximum(dry_img[rows], 1e-6)
+    # The sharp coat concentrates the window's reflection: the brightest wet pixels gain most.
+    return float(np.percentile(ratio[:, on], 95) / ratio[:, off].mean())
+
+
+def test_the_wet_coat_reflects_the_window_sharply(render_variant):
+    from pipeline.render.scene import scene_dict
+
+    shot = small_shot(trail={"wet_coat": 0.5})
+    surface = build_surface(shot.surface)
+    wet = np.full((64, 64), 0.5, np.float32)
+    principled = scene_dict(shot, surface, first_frame(shot, surface, [], [], wet), 0)["surface"]["bsdf"]["bsdf"]
+    np.testing.assert_allclose(np.array(principled["clearcoat"]["data"]), 0.25)  # wet_coat * W
+    off = small_shot(trail={"wet_coat": 0.0})
+    plain = scene_dict(off, surface, first_frame(off, surface, [], [], wet), 0)["surface"]["bsdf"]["bsdf"]
+    assert "clearcoat" not in plain
+    # Same roughness wet and dry: with the coat the wet stripe shows the window, without it not.
+    assert coat_sharpness(1.0) > 1.3
+    assert coat_sharpness(0.0) < 1.1

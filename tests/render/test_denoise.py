@@ -1,0 +1,176 @@
+"""Denoising with Intel Open Image Denoise (issue 9): quality, EXR layout, determinism, keys.
+
+Small renders (96x54) of the tiny brick shot with fixed seeds (seed = frame number).
+"""
+
+from __future__ import annotations
+
+import builtins
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import OpenEXR
+import pytest
+
+from pipeline.cli import main
+from pipeline.config import InputError
+from pipeline.io.images import read_exr, read_exr_header
+
+needs_oidn = pytest.mark.skipif(importlib.util.find_spec("pyoidn") is None, reason="pyoidn is not installed")
+
+TINY = """
+[shot]
+name = "tiny"
+frames = 3
+seed = 2
+[surface]
+texture = "brick"
+size = [0.2, 0.2]
+[droplets]
+count = 6
+radius = [0.004, 0.008]
+[trail]
+resolution = 96
+"""
+
+RES = ["--resolution", "96x54"]
+
+
+@pytest.fixture
+def tiny(tmp_path: Path) -> tuple[Path, Path]:
+    """A tiny shot file and its simulation folder (simulated once)."""
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(shot), "--out", str(sim)]) == 0
+    return shot, sim
+
+
+def render(shot: Path, sim: Path, out: Path, *extra: str) -> int:
+    return main(["render", str(shot), "--sim", str(sim), "--out", str(out), "--frames", "2", *RES, *extra])
+
+
+def frame(out: Path) -> Path:
+    return out / "frames" / "tiny.0002.exr"
+
+
+def channel_types(path: Path) -> dict[str, str]:
+    with OpenEXR.File(str(path), separate_channels=True) as exr:
+        return {name: ch.pixels.dtype.name for name, ch in exr.channels().items()}
+
+
+def rmse(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)))
+
+
+@needs_oidn
+def test_denoised_4spp_is_closer_to_the_reference_than_the_noisy_frame(tmp_path, tiny, render_variant):
+    shot, sim = tiny
+    assert render(shot, sim, tmp_path / "ref", "--spp", "256") == 0
+    assert render(shot, sim, tmp_path / "dn", "--spp", "4", "--denoise") == 0
+    reference = read_exr(frame(tmp_path / "ref"))[0]["RGBA"][..., :3]
+    channels, header = read_exr(frame(tmp_path / "dn"))
+    noisy = channels["noisy"]  # read_exr groups noisy.R/G/B into one layer
+    denoised = channels["RGBA"][..., :3]
+    ratio = rmse(denoised, reference) / rmse(noisy, reference)
+    assert ratio < 0.5, f"denoised/noisy RMSE against 256 spp: {ratio:.3f}"
+    assert header["denoised"].startswith("oidn ")
+
+
+@needs_oidn
+def test_the_exr_holds_denoised_rgba_the_noisy_layer_and_the_header(tmp_path, tiny, render_variant):
+    import pyoidn.version
+
+    shot, sim = tiny
+    assert render(shot, sim, tmp_path / "dn", "--spp", "4", "--denoise") == 0
+    # Denoising renders the guides but, with render.aovs false, keeps them out of the file.
+    assert channel_types(frame(tmp_path / "dn")) == {
+        c: "float16" for c in ("R", "G", "B", "A", "noisy.R", "noisy.G", "noisy.B")
+    }
+    assert read_exr_header(frame(tmp_path / "dn"))["denoised"] == f"oidn {pyoidn.version.oidn_version}"
+    # The noisy layer is the very frame a render without --denoise writes.
+    assert render(shot, sim, tmp_path / "plain", "--spp", "4") == 0
+    plain = read_exr(frame(tmp_path / "plain"))[0]
+    assert "denoised" not in read_exr_header(frame(tmp_path / "plain"))
+    assert sorted(channel_types(frame(tmp_path / "plain"))) == ["A", "B", "G", "R"]
+    dn = read_exr(frame(tmp_path / "dn"))[0]
+    noisy = dn["noisy"]
+    assert noisy.tobytes() == plain["RGBA"][..., :3].tobytes()
+    assert dn["RGBA"][..., 3].tobytes() == plain["RGBA"][..., 3].tobytes()
+    # With aovs on as well, the AOVs come too.
+    shot.write_text(TINY + "[render]\naovs = true\n")
+    assert render(shot, sim, tmp_path / "aovs", "--spp", "4", "--denoise") == 0
+    assert {"Z", "N.X", "albedo.R", "droplet.Y", "noisy.R", "R", "A"} <= set(channel_types(frame(tmp_path / "aovs")))
+
+
+@needs_oidn
+def test_denoised_frames_are_the_same_bytes_every_run(tmp_path, tiny, render_variant):
+    shot, sim = tiny
+    files = []
+    for run in ("a", "b"):
+        assert render(shot, sim, tmp_path / run, "--spp", "4", "--denoise", "--frames", "2-3") == 0
+        files.append({p.name: p.read_bytes() for p in sorted((tmp_path / run / "frames").glob("*.exr"))})
+    assert list(files[0]) == ["tiny.0002.exr", "tiny.0003.exr"]
+    assert files[0] == files[1]
+
+
+@needs_oidn
+def test_the_oidn_thread_count_does_not_change_the_result(tmp_path, tiny, render_variant, monkeypatch):
+    """The denoiser runs on DENOISE_THREADS threads; 1 thread gives the same bytes anyway."""
+    from pipeline.render import denoise as dn
+
+    shot, sim = tiny
+    assert render(shot, sim, tmp_path / "a", "--spp", "4", "--denoise") == 0
+    monkeypatch.setattr(dn, "DENOISE_THREADS", 1)
+    monkeypatch.setattr(dn, "_device", None)
+    assert render(shot, sim, tmp_path / "b", "--spp", "4", "--denoise") == 0
+    assert frame(tmp_path / "a").read_bytes() == frame(tmp_path / "b").read_bytes()
+    monkeypatch.setattr(dn, "_device", None)  # the next test's device: DENOISE_THREADS again
+
+
+@needs_oidn
+def test_toggling_denoise_renders_the_frame_again(tmp_path, tiny, render_variant, capsys):
+    shot, sim = tiny
+    out = tmp_path / "out"
+    assert render(shot, sim, out, "--spp", "4") == 0
+    plain_key = read_exr_header(frame(out))["renderKey"]
+    capsys.readouterr()
+    assert render(shot, sim, out, "--spp", "4", "--denoise") == 0
+    assert "1 made from other settings rendered again" in capsys.readouterr().out
+    header = read_exr_header(frame(out))
+    assert header["renderKey"] != plain_key and header["denoised"].startswith("oidn ")
+    assert render(shot, sim, out, "--spp", "4", "--denoise") == 0
+    assert capsys.readouterr().out.startswith("0 frames of tiny rendered")
+    assert render(shot, sim, out, "--spp", "4", "--no-denoise") == 0
+    assert "1 made from other settings rendered again" in capsys.readouterr().out
+    assert read_exr_header(frame(out))["renderKey"] == plain_key
+    assert "noisy.R" not in channel_types(frame(out))
+    # render.denoise in the shot file is the same setting as --denoise.
+    shot.write_text(TINY + "[render]\ndenoise = true\n")
+    assert render(shot, sim, out, "--spp", "4") == 0
+    assert "1 made from other settings rendered again" in capsys.readouterr().out
+    assert "denoised" in read_exr_header(frame(out))
+
+
+def test_a_missing_pyoidn_is_one_line_naming_denoise(tmp_path, tiny, render_variant, monkeypatch, capsys):
+    from pipeline.render import denoise as dn
+
+    real_import = builtins.__import__
+
+    def no_pyoidn(name, *args, **kwargs):
+        if name == "pyoidn" or name.startswith("pyoidn."):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_pyoidn)
+    monkeypatch.setattr(dn, "_device", None)
+    with pytest.raises(InputError, match="--denoise.*pyoidn"):
+        dn.denoise(*(np.zeros((4, 4, 3), np.float32),) * 3)
+    shot, sim = tiny
+    out = tmp_path / "out"
+    assert render(shot, sim, out, "--spp", "4", "--denoise") == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "--denoise" in err and "pip install pyoidn" in err, err
+    assert not list((out / "frames").glob("*.exr")) if (out / "frames").exists() else True
+    monkeypatch.setattr(dn, "_device", None)
