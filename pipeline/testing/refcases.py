@@ -11,6 +11,7 @@ flipped normal map, a moved droplet, a shifted trail).
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +20,7 @@ import numpy as np
 
 from ..config import Shot, load_shot, parse_shot
 from ..geometry import droplet_mass, surface_frame, surface_point
-from ..io.images import read_exr, write_exr
+from ..io.images import read_exr, write_exr, write_png
 from ..io.simframes import SurfaceMaps
 from ..sim.surface import build_surface
 from .checkout import checkout_root, reference_dir, scenes_dir
@@ -173,6 +174,56 @@ def plain_path_droplet() -> CaseScene:
     return dataclasses.replace(base, shot=base.shot.with_overrides("render", transparent_shadows=False))
 
 
+def shaped_drop() -> CaseScene:
+    """A sliding drop drawn from its shape state: lengthened along its heading (down the wall),
+    narrower at the rear, on the brick normal map."""
+    shot = case_shot(surface={"bump_height": 0.002}, render={"droplet_geometry": "caps"})
+    drops = place_droplets(shot, [(0.5, 0.5)], [0.012])
+    down = -np.asarray(surface_frame(shot.surface.tilt)[1])
+    drops.update(elongation=np.array([1.8]), heading=down[None, :], parent=np.array([-1]))
+    return scene_of(shot, drops)
+
+
+def wet_coat() -> CaseScene:
+    """Wet streaks whose roughness equals the dry surface's: only the clear coat tells them apart."""
+    base = trail_streaks()
+    shot = base.shot.with_overrides("trail", wet_roughness=0.7, dry_roughness=0.7, wet_coat=1.0)
+    return dataclasses.replace(base, shot=shot)
+
+
+def pbr_input() -> CaseScene:
+    """A texture set as artists get it: base colour plus a DirectX-convention normal map of
+    ridges sloping up the wall, under the grazing strip light of `brick_normals`."""
+    # The images are made here, the same every time (a case ships no binary inputs).
+    folder = Path(tempfile.gettempdir()) / "droplets-pbr-case"
+    folder.mkdir(exist_ok=True)
+    rows, cols = 64, 96
+    v = (np.arange(rows) + 0.5) / rows
+    slope = 0.6 * np.sin(2 * np.pi * 3 * v)[:, None] * np.ones((1, cols))
+    n = np.stack([np.zeros_like(slope), slope, np.ones_like(slope)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    encoded = (n + 1) / 2
+    encoded[..., 1] = 1 - encoded[..., 1]  # DirectX: green points down
+    write_png(folder / "normal_dx.png", np.round(encoded * 255).astype(np.uint8))
+    write_png(folder / "base.png", np.full((rows, cols, 3), 170, np.uint8))
+    shot = case_shot(
+        surface={
+            "texture": "brick_wall", "base_color": str(folder / "base.png"),
+            "normal_map": str(folder / "normal_dx.png"), "normal_convention": "directx",
+        },
+        light={"window_size": [0.3, 0.1], "window_position": [0.0, -0.06, 0.3]},
+    )
+    return scene_of(shot)
+
+
+def procedural_brick() -> CaseScene:
+    """The procedural brick wall (recessed mortar, varied bricks), seeded by the shot."""
+    return scene_of(case_shot(
+        shot={"seed": 3}, surface={"texture": "brick_wall", "bump_height": 0.004, "size": [0.32, 0.18]},
+        light={"window_size": [0.3, 0.1], "window_position": [0.0, -0.1, 0.4]},
+    ))
+
+
 CASES: dict[str, Case] = {
     case.name: case
     for case in (
@@ -183,6 +234,10 @@ CASES: dict[str, Case] = {
         Case("trail", "wet gloss streaks over a dry surface", trail_streaks),
         Case("shipped_frame", "frame 24 of scenes/default.toml, many droplets", shipped_frame),
         Case("thinlens", "thin-lens defocus", thinlens_defocus),
+        Case("shaped_drop", "an elongated sliding drop (caps geometry)", shaped_drop),
+        Case("wet_coat", "wet streaks told apart by the clear coat alone", wet_coat),
+        Case("pbr_input", "base colour + DirectX normal map texture set", pbr_input),
+        Case("procedural_brick", "procedural brick wall, recessed mortar", procedural_brick),
         Case(
             "scalar_fallback",
             "scalar_rgb test render against an llvm reference",
@@ -228,7 +283,31 @@ def _trail_shifted(s: CaseScene) -> CaseScene:
     return dataclasses.replace(s, wetness=np.roll(s.wetness, 3, axis=1))
 
 
+def _elongated_across(s: CaseScene) -> CaseScene:
+    drops = {k: v.copy() for k, v in s.droplets.items()}
+    drops["heading"] = np.asarray(surface_frame(s.shot.surface.tilt)[0])[None, :]
+    return dataclasses.replace(s, droplets=drops)
+
+
+def _coat_off(s: CaseScene) -> CaseScene:
+    return dataclasses.replace(s, shot=s.shot.with_overrides("trail", wet_coat=0.0))
+
+
+def _convention_flipped(s: CaseScene) -> CaseScene:
+    shot = s.shot.with_overrides("surface", normal_convention="opengl")
+    return dataclasses.replace(s, shot=shot, surface=build_surface(shot.surface, seed=shot.shot.seed).maps())
+
+
+def _other_bricks(s: CaseScene) -> CaseScene:
+    shot = s.shot.with_overrides("shot", seed=4)
+    return dataclasses.replace(s, shot=shot, surface=build_surface(shot.surface, seed=4).maps())
+
+
 MUTATIONS: dict[str, tuple[str, Callable[[CaseScene], CaseScene]]] = {
+    "elongation_across_the_heading": ("shaped_drop", _elongated_across),
+    "coat_off": ("wet_coat", _coat_off),
+    "green_convention_flipped": ("pbr_input", _convention_flipped),
+    "procedural_seed_changed": ("procedural_brick", _other_bricks),
     "ior_1.333_to_1.5": ("droplet_flat", _ior_1_5),
     "roughness_inverted": ("trail", _roughness_inverted),
     "normal_map_green_flipped": ("brick_normals", _normals_green_flipped),
