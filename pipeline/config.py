@@ -101,6 +101,11 @@ class SurfaceSection(_Section):
     """Green axis of normal_map: `opengl` (+y up the image) or `directx` (green flipped)."""
     roughness_map: str | None = None
     """PBR set: grey roughness image (alpha); replaces trail.dry_roughness; needs base_color."""
+    material: Literal["opaque", "pane"] = "opaque"
+    """Render: `opaque` (the textured principled surface) or `pane`, a thin glass sheet seen through
+    (thin dielectric, patterned by the normal map; the trail maps do not apply; see [background])."""
+    pane_ior: float = Field(1.5, ge=1.0, le=3.0)
+    """Render, pane: index of refraction of the glass (sets its reflectance; window glass 1.5)."""
 
     @model_validator(mode="after")
     def _texture_set(self) -> SurfaceSection:
@@ -398,6 +403,18 @@ class LightSection(_Section):
         return self
 
 
+class BackgroundSection(_Section):
+    image: str | None = None
+    """Pane: backplate image (EXR, or an 8/16-bit PNG/JPEG/TIFF read as sRGB) relative to the shot file,
+    an emitting rectangle behind the pane; none: the light's sky/envmap shows through."""
+    distance: float = Field(3.0, gt=0, le=1e4)
+    """Pane: metres from the pane to the backplate, on the side away from the camera."""
+    width: float | None = Field(None, gt=0, le=1e5)
+    """Pane: backplate width in metres (height from the image's aspect); default: fills the view."""
+    radiance: float = Field(1.0, ge=0, le=1e6)
+    """Pane: scale of the backplate's emitted radiance (1 = the image's values)."""
+
+
 class Shot(_Section):
     """A whole shot. `source` is the file it came from (not a TOML key)."""
 
@@ -410,6 +427,7 @@ class Shot(_Section):
     render: RenderSection = RenderSection()
     camera: CameraSection = CameraSection()
     light: LightSection = LightSection()
+    background: BackgroundSection = BackgroundSection()
 
     @model_validator(mode="after")
     def _views(self) -> Shot:
@@ -431,6 +449,8 @@ class Shot(_Section):
         window = self.light.window_position
         if window is not None and math.dist(window, target) < 1e-3:
             raise ValueError("light.window_position: is at the camera target (the window must face it from afar)")
+        if self.background.image and self.surface.material != "pane":
+            raise ValueError("background.image: needs surface.material = 'pane' (an opaque surface hides it)")
         return self
 
     # --- derived quantities, used by several stages -----------------------------------------
@@ -457,6 +477,7 @@ class Shot(_Section):
         data = {k: v for k, v in self.model_dump(mode="json").items() if k in _SIMULATION_SECTIONS}
         # Frames only add to the end and the name only labels: neither changes a simulated frame.
         data["shot"] = {k: v for k, v in data["shot"].items() if k not in ("name", "frames")}
+        data["surface"] = {k: v for k, v in data["surface"].items() if k not in _RENDER_SURFACE_KEYS}
         data["version"] = SIMULATION_VERSION
         tex = self.texture_path()
         if tex is not None:
@@ -474,12 +495,16 @@ class Shot(_Section):
         """Hash of everything a rendered frame depends on: its simulation (by that simulation's
         key) and the render, camera and light settings. The Mitsuba variant is left out: it is
         where a frame was made, recorded in its header, not what it shows."""
-        data = {k: v for k, v in self.model_dump(mode="json").items() if k in ("render", "camera", "light")}
+        dumped = self.model_dump(mode="json")
+        data = {k: v for k, v in dumped.items() if k in ("render", "camera", "light", "background")}
         data["render"] = {k: v for k, v in data["render"].items() if k != "variant"}
+        data["surface"] = {k: dumped["surface"][k] for k in _RENDER_SURFACE_KEYS}
         data["simulation_key"] = simulation_key
         data["version"] = RENDER_VERSION
         if self.light.envmap:
             data["envmap_sha256"] = _sha256_or_none(Path(self.light.envmap))
+        if self.background.image:
+            data["background_sha256"] = _sha256_or_none(Path(self.background.image))
         return hashlib.sha256(json.dumps(data, sort_keys=True).encode()).hexdigest()[:16]
 
     def with_overrides(self, section: str, **values: Any) -> Shot:
@@ -490,6 +515,8 @@ class Shot(_Section):
 
 
 _SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "rain", "trail")
+# Surface keys only the render reads: in the render key, not the simulation's.
+_RENDER_SURFACE_KEYS = ("material", "pane_ior")
 
 
 def _sha256_or_none(path: Path) -> str | None:
@@ -610,6 +637,10 @@ def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Sho
         env = _resolve(base / shot.light.envmap, path, "light.envmap")
         _check_image(env, path, "light.envmap")
         shot = shot.with_overrides("light", envmap=str(env))
+    if shot.background.image:
+        plate = _resolve(base / shot.background.image, path, "background.image")
+        _check_image(plate, path, "background.image")
+        shot = shot.with_overrides("background", image=str(plate))
     return shot
 
 

@@ -90,13 +90,13 @@ def _scaling(
         )
     from ..render import scene as scene_module
 
-    kept = scene_module.CAP_TESSELLATION
+    kept = scene_module.scene_cap_tessellation
     if tess is not None:  # a lever of the caps' tessellation, for this measurement only
-        scene_module.CAP_TESSELLATION = tess
+        scene_module.scene_cap_tessellation = lambda shot, first: tess
     try:
         return _scaled_frames(shot, surface, frames, count, geometry, spp)
     finally:
-        scene_module.CAP_TESSELLATION = kept
+        scene_module.scene_cap_tessellation = kept
 
 
 def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int) -> tuple[float, float]:

@@ -285,6 +285,75 @@ def _lights(shot: Shot) -> dict[str, Any]:
     return out
 
 
+# --- the pane and what is seen through it ------------------------------------------------------
+
+BACKGROUND_ID = "background"
+# The default backplate overfills the view through the pane by this factor (thin-lens blur and
+# parallax at the edges must not show its border).
+BACKGROUND_MARGIN = 1.25
+
+
+def _pane_bsdf(shot: Shot, surface: SurfaceMaps) -> dict[str, Any]:
+    """A thin glass sheet: Mitsuba's `thindielectric` (both faces, straight-through transmission,
+    the multiply reflected Fresnel of a slab), under `normalmap` when the surface has relief, so
+    patterned glass shows its pattern in the reflections. The trail maps have no meaning on glass."""
+    glass = {"type": "thindielectric", "int_ior": shot.surface.pane_ior, "ext_ior": AIR_IOR}
+    encoded = np.asarray(surface.normal_map)
+    if np.allclose(encoded[..., :2], 0.5, atol=1e-4):  # flat: no normal map to apply
+        return glass
+    return {"type": "normalmap", "normalmap": _bitmap(encoded, raw=True), "bsdf": glass}
+
+
+def background_matrix(shot: Shot, aspect: float) -> np.ndarray:
+    """4x4 to_world of the backplate rectangle: `distance` behind the pane (away from the camera),
+    facing it (local z = the surface normal), centred where the view axis meets its plane, local
+    x along +u and y along +v (image up = up the slope); `aspect` = image height / width."""
+    x_axis, v_axis, normal = (_vec(a) for a in surface_frame(shot.surface.tilt))
+    bg = shot.background
+    place = camera_placement(shot)
+    plane = -bg.distance * normal
+    view = place.target - place.origin
+    view /= np.linalg.norm(view)
+    toward = float(view @ normal)
+    depth = float((place.origin - plane) @ normal)  # camera's distance from the backplate's plane
+    if toward < -1e-3:  # the camera looks through the pane: centre on its view axis
+        reach = float((plane - place.origin) @ normal) / toward
+        centre = place.origin + reach * view
+    else:
+        reach = max(depth, bg.distance)
+        centre = plane
+    width = bg.width
+    if width is None:
+        width_px, height_px = shot.render.resolution
+        tan_x = math.tan(math.radians(shot.camera.fov) / 2)
+        tan_y = tan_x * height_px / width_px
+        cam = shot.camera  # a thin lens spreads each point of the pane over a disc on the plate
+        blur = 0.0 if cam.aperture is None else 2 * cam.aperture * max(reach / cam.focus_distance - 1, 0.0)
+        width = BACKGROUND_MARGIN * max(2 * reach * tan_x, 2 * reach * tan_y / aspect) + blur
+    m = np.eye(4)
+    m[:3, 0] = x_axis * (width / 2)
+    m[:3, 1] = v_axis * (width * aspect / 2)
+    m[:3, 2] = normal
+    m[:3, 3] = centre
+    return m
+
+
+def _background(shot: Shot) -> dict[str, Any]:
+    """The backplate: a rectangle emitting the image (scaled by `radiance`) towards the pane; its
+    own surface is black, so it neither reflects the lights nor adds anything but the image."""
+    pixels = np.asarray(read_image(shot.background.image), dtype=np.float32)
+    if pixels.ndim == 2:
+        pixels = np.repeat(pixels[..., None], 3, axis=-1)
+    pixels = pixels[..., :3] * np.float32(shot.background.radiance)
+    aspect = pixels.shape[0] / pixels.shape[1]
+    return {
+        "type": "rectangle",
+        "to_world": scalar_transform(background_matrix(shot, aspect)),
+        "emitter": {"type": "area", "radiance": _bitmap(pixels, raw=False)},
+        "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.0}},
+    }
+
+
 def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     """`droplet_path` (transparent shadows; `path` when render.transparent_shadows is false or in
     a scalar variant) with the shot's depth; wrapped in `aov` for depth, shading normal and
@@ -325,7 +394,7 @@ def scene_dict(
         SURFACE_ID: {
             "type": "rectangle",
             "to_world": scalar_transform(surface_matrix(shot)),
-            "bsdf": {
+            "bsdf": _pane_bsdf(shot, surface) if shot.surface.material == "pane" else {
                 "type": "normalmap",
                 "normalmap": _bitmap(surface.normal_map, raw=True),
                 "bsdf": {
@@ -345,13 +414,16 @@ def scene_dict(
         "water": {"type": "dielectric", "int_ior": shot.droplets.ior, "ext_ior": AIR_IOR},
     }
     scene.update(_lights(shot))
+    if shot.surface.material == "pane" and shot.background.image:
+        scene[BACKGROUND_ID] = _background(shot)
     if droplet_geometry(shot, pool_size) == "caps":
         if pool_size == 0:  # an empty mesh cannot be traced
             return scene
-        mesh = caps_mesh(shot, pool_size)
+        tess = scene_cap_tessellation(shot, first)
+        mesh = caps_mesh(shot, pool_size, tess)
         mesh.set_bsdf(mi.load_dict(scene["water"]))
         mi_params = mi.traverse(mesh)
-        positions, normals = caps_positions(shot, first, pool_size)
+        positions, normals = caps_positions(shot, first, pool_size, tess)
         set_buffer(mi_params, "vertex_positions", positions)
         if len(normals):
             set_buffer(mi_params, "vertex_normals", normals)
@@ -479,6 +551,69 @@ class CapTessellation:
 # finer tessellations; the old sphere mesh's trapped paths came from normals disagreeing with a
 # coarse closed sphere (144 triangles), measured not to happen here, see there).
 CAP_TESSELLATION = CapTessellation(rings=8, segments=24, smooth=True)
+
+# Tessellation by on-screen size (issue 9): the merged mesh's BVH is rebuilt every frame and its
+# cost scales with triangles, so small drops get few. A level serves drops whose footprint spans
+# up to `pixels` across: there its silhouette polygon (k segments) strays from the circle by
+# d / 2 (1 - cos(pi / k)) <= 0.5 px, under a pixel; smooth vertex normals on every level, so no
+# facets shade at any framing. Above the last level: CAP_CLOSE_UP.
+CAP_LEVELS = (
+    (3.7, CapTessellation(rings=2, segments=6, smooth=True)),
+    (13.0, CapTessellation(rings=3, segments=8, smooth=True)),
+    (29.0, CapTessellation(rings=4, segments=12, smooth=True)),
+    (116.0, CAP_TESSELLATION),
+)
+CAP_CLOSE_UP = CapTessellation(rings=16, segments=48, smooth=True)
+# The pool's topology is fixed for a batch, so one level serves all its drops: the one of this
+# percentile of the first frame's drop sizes (the few larger drops keep smooth normals).
+CAP_SIZE_PERCENTILE = 90.0
+
+
+def cap_tessellation(pixels: float) -> CapTessellation:
+    """The caps' tessellation for drops whose footprint spans `pixels` across on screen."""
+    for limit, tess in CAP_LEVELS:
+        if pixels <= limit:
+            return tess
+    return CAP_CLOSE_UP
+
+
+def drop_pixels(shot: Shot, frame: FrameData) -> np.ndarray:
+    """(n,) on-screen length in pixels of each drop's footprint (its long axis, 2 a sqrt(e)),
+    from the camera's placement, field of view (across x) and resolution; pinhole projection."""
+    if len(frame.radii) == 0:
+        return np.zeros(0)
+    a, feet, e, _ = cap_frames(shot, frame)
+    place = camera_placement(shot)
+    view = place.target - place.origin
+    view = view / np.linalg.norm(view)
+    depth = np.maximum((feet - place.origin) @ view, 1e-6)
+    focal = shot.render.resolution[0] / 2 / math.tan(math.radians(shot.camera.fov) / 2)
+    return 2 * a * np.sqrt(e) * focal / depth
+
+
+def scene_cap_tessellation(shot: Shot, first: FrameData) -> CapTessellation:
+    """The caps pool's tessellation for a batch whose first frame is `first` (no drops: the
+    default level)."""
+    pixels = drop_pixels(shot, first)
+    if len(pixels) == 0:
+        return CAP_TESSELLATION
+    return cap_tessellation(float(np.percentile(pixels, CAP_SIZE_PERCENTILE)))
+
+
+def mesh_cap_tessellation(params, pool_size: int) -> CapTessellation:
+    """The tessellation a loaded caps pool was built with, read back from its buffers: per cap
+    V = (rings + 1) segments + 2 vertices and F = 2 rings segments triangles."""
+    nv = dr_width(params[f"{DROPS_MESH_ID}.vertex_positions"]) // 3 // pool_size
+    nf = dr_width(params[f"{DROPS_MESH_ID}.faces"]) // 3 // pool_size
+    segments = nv - 2 - nf // 2
+    normals = f"{DROPS_MESH_ID}.vertex_normals"
+    return CapTessellation(nf // 2 // segments, segments, normals in params and dr_width(params[normals]) > 0)
+
+
+def dr_width(array) -> int:
+    import drjit as dr
+
+    return int(dr.width(array))
 
 
 @dataclass(frozen=True)

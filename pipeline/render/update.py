@@ -19,6 +19,7 @@ from .scene import (
     caps_positions,
     drop_key,
     droplet_geometry,
+    mesh_cap_tessellation,
     mesh_positions,
     park_centre,
     scalar_transform,
@@ -47,9 +48,15 @@ class FrameUpdater:
         drops = f"{DROPS_MESH_ID}.vertex_positions" if merged else f"{drop_key(0)}.to_world"
         self.coat = shot.trail.wet_coat > 0
         coat = (COAT_KEY,) if self.coat else ()
-        for key in (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *((drops,) if pool_size else ())):
+        # A pane (thin glass) has no roughness, base colour or coat: those keys are skipped there.
+        surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat)
+        self.surface_keys = {k for k in surface_keys if k in self.params}
+        required = surface_keys if shot.surface.material == "opaque" else ()
+        for key in (*required, *((drops,) if pool_size else ())):
             if key not in self.params:
                 raise KeyError(f"scene has no parameter {key!r}")
+        # The caps pool's tessellation (chosen by drop size when the scene was built), read back.
+        self.tess = mesh_cap_tessellation(self.params, pool_size) if self.geometry == "caps" and pool_size else None
 
     def update(self, frame: FrameData) -> None:
         n = len(frame.radii)
@@ -59,7 +66,7 @@ class FrameUpdater:
         if self.geometry == "caps":
             if self.pool_size:
                 # Positions and normals are data: the BVH is rebuilt, no kernel recompiles.
-                positions, normals = caps_positions(self.shot, frame, self.pool_size)
+                positions, normals = caps_positions(self.shot, frame, self.pool_size, self.tess)
                 set_buffer(p, f"{DROPS_MESH_ID}.vertex_positions", positions)
                 if len(normals):
                     set_buffer(p, f"{DROPS_MESH_ID}.vertex_normals", normals)
@@ -75,8 +82,10 @@ class FrameUpdater:
             for i in range(n, max(self._placed, n)):
                 p[f"{drop_key(i)}.to_world"] = scalar_transform(self._parked)
         self._placed = n
-        p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
-        p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
-        if self.coat and frame.coat is not None:
+        if ROUGHNESS_KEY in self.surface_keys:
+            p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
+        if BASE_COLOR_KEY in self.surface_keys:
+            p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
+        if COAT_KEY in self.surface_keys and frame.coat is not None:
             p[COAT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.coat))
         p.update()
