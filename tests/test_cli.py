@@ -41,7 +41,7 @@ def test_shipped_shots_are_valid_and_include_default_gravel_and_an_inclined_sine
     names = {p.stem for p in SHIPPED}
     assert {"default", "gravel", "sine"} <= names
     shots = {p.stem: load_shot(p) for p in SHIPPED}
-    assert shots["default"].surface.texture == "brick" and 24 <= shots["default"].droplets.count <= 60
+    assert shots["default"].surface.texture == "brick_wall" and 24 <= shots["default"].droplets.count <= 60
     assert shots["gravel"].surface.texture == "gravel"
     assert shots["sine"].surface.texture == "sine" and shots["sine"].surface.tilt < 90
 

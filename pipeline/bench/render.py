@@ -123,6 +123,106 @@ def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int) -
     return _timed(frame, 2), build
 
 
+def _scaled_scene(shot, surface, frames, count: int, geometry: str = "caps", tess=None):
+    """A loaded scene of `count` droplets and a per-frame step (update to the next of `frames`,
+    render); `tess`: force the caps' tessellation (else chosen by the drops' on-screen size)."""
+    import mitsuba as mi
+
+    from ..render import scene as scene_module
+    from ..render.update import FrameUpdater
+
+    shot = shot.with_overrides("render", droplet_geometry=geometry)
+    kept = scene_module.scene_cap_tessellation
+    if tess is not None:
+        scene_module.scene_cap_tessellation = lambda shot, first: tess
+    try:
+        scene = mi.load_dict(scene_module.scene_dict(shot, surface, frames[0], count))
+    finally:
+        scene_module.scene_cap_tessellation = kept
+    updater = FrameUpdater(shot, scene, count)
+    counter = iter(range(10**9))
+
+    def step(spp: int) -> None:
+        updater.update(frames[next(counter) % len(frames)])
+        np.array(mi.render(scene, spp=spp, seed=1))
+
+    return scene, updater, step
+
+
+def _paired(steps, spp: int, repeats: int) -> list[float]:
+    """Median seconds per step of each of `steps`, interleaved (one of each in turn, after a
+    warm-up of each) so the machine's drifting load affects all alike."""
+    for step in steps:
+        step(spp)
+    times: list[list[float]] = [[] for _ in steps]
+    for _ in range(repeats):
+        for i, step in enumerate(steps):
+            start = time.perf_counter()
+            step(spp)
+            times[i].append(time.perf_counter() - start)
+    return [float(np.median(t)) for t in times]
+
+
+def _drop_frames(shot, surface, count: int, rng, scale: float = 1.0, radius=None) -> list:
+    """Three frames of `count` sliding drops at random (elongation 1..2, any heading);
+    `radius`: the contact radius range (default the shot's droplets.radius)."""
+    from ..render.frame import FrameData
+
+    if radius is not None:
+        shot = shot.with_overrides("droplets", radius=tuple(radius))
+    x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
+    frames = []
+    for _ in range(3):
+        centres, radii = _random_droplets(shot, count, rng, scale)
+        turn = rng.uniform(0, 2 * np.pi, count)[:, None]
+        frames.append(
+            FrameData(
+                centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo,
+                coat=np.zeros((64, 64), np.float32) if shot.trail.wet_coat > 0 else None,
+                elongation=rng.uniform(1.0, 2.0, count),
+                heading=np.cos(turn) * x_axis + np.sin(turn) * v_axis,
+            )
+        )
+    return frames
+
+
+WINDOW_DROPS = 5000
+WINDOW_RESOLUTION = (1280, 720)
+
+
+def bench_window(
+    shot_path: Path | None = None, count: int = WINDOW_DROPS, resolution=WINDOW_RESOLUTION, spp: int = SPP,
+    repeats: int = 3,
+) -> tuple[float, float]:
+    """Issue 9: a window shot (window_rain's pane) with `count` drops at random, sized like its
+    rain (rain.radius), against the same frame with no drops (pool 0): (with, without) seconds
+    per frame (update + render), interleaved medians."""
+    import mitsuba as mi
+
+    from ..render.scene import drop_pixels, scene_cap_tessellation
+    from ..render.variants import choose_variant
+    from ..sim.surface import build_surface
+    from ..testing.checkout import scenes_dir
+
+    shot_path = scenes_dir() / "window_rain.toml" if shot_path is None else shot_path
+    mi.set_variant(choose_variant("auto"))
+    shot = load_shot(shot_path).with_overrides("render", resolution=tuple(resolution))
+    surface = build_surface(shot.surface, seed=shot.shot.seed).maps()
+    rng = np.random.default_rng(2)
+    drops = _drop_frames(shot, surface, count, rng, radius=shot.rain.radius)
+    empty = _drop_frames(shot, surface, 0, rng)
+    tess = scene_cap_tessellation(shot, drops[0])
+    pixels = float(np.percentile(drop_pixels(shot, drops[0]), 90))
+    steps = [_scaled_scene(shot, surface, f, n)[2] for f, n in ((drops, count), (empty, 0))]
+    with_drops, without = _paired(steps, spp, repeats)
+    print(
+        f"  window ({shot.shot.name}'s pane), {resolution[0]}x{resolution[1]}, {spp} spp: {count} drops "
+        f"(p90 {pixels:.1f} px across, caps {tess.rings}x{tess.segments} smooth) {with_drops:.3f} s/frame, "
+        f"no drops {without:.3f} s/frame: {with_drops / without:.2f}x (target <= 2x)"
+    )
+    return with_drops, without
+
+
 def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, float, int]:
     """Seconds per frame of (pipeline, bare mi.render, rebuild every frame) and the pool size."""
     import mitsuba as mi
@@ -215,6 +315,7 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
             ratio = per_frame / base[geometry]
             print(f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame ({ratio:.2f}x of 10)")
     bench_caps_scaling(shot_path, resolution)
+    bench_window()
 
 
 def caps_levers():

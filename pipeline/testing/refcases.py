@@ -224,6 +224,33 @@ def procedural_brick() -> CaseScene:
     ))
 
 
+def split_backdrop(path: Path) -> Path:
+    """A backplate with a warm (red) top half over a cool (blue) bottom half, brighter to the
+    right: which way up a drop shows it is plain to see and to measure (tests/render/test_pane.py)."""
+    rows, cols = 64, 96
+    light = np.linspace(0.55, 1.0, cols)[None, :, None]
+    top = np.array([0.95, 0.25, 0.1])[None, None, :]
+    bottom = np.array([0.1, 0.25, 0.95])[None, None, :]
+    image = np.where((np.arange(rows) < rows // 2)[:, None, None], top, bottom) * light
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_png(path, np.round(image * 255).astype(np.uint8))
+    return path
+
+
+def pane_background() -> CaseScene:
+    """Window glass (a thin dielectric pane) in front of a backplate 3 m behind it, one big drop
+    on the camera side showing the backplate upside down; a dim sky reflects in the glass."""
+    # The image is made here, the same every time (a case ships no binary inputs).
+    backdrop = split_backdrop(Path(tempfile.gettempdir()) / "droplets-pane-case" / "backdrop.png")
+    shot = case_shot(
+        surface={"texture": "flat", "material": "pane", "pane_ior": 1.5},
+        droplets={"contact_angle": 60},
+        background={"image": str(backdrop), "distance": 3.0},
+        light={"type": "constant", "radiance": 0.3},
+    )
+    return scene_of(shot, place_droplets(shot, [(0.5, 0.5)], [0.02]))
+
+
 CASES: dict[str, Case] = {
     case.name: case
     for case in (
@@ -238,6 +265,7 @@ CASES: dict[str, Case] = {
         Case("wet_coat", "wet streaks told apart by the clear coat alone", wet_coat),
         Case("pbr_input", "base colour + DirectX normal map texture set", pbr_input),
         Case("procedural_brick", "procedural brick wall, recessed mortar", procedural_brick),
+        Case("pane_background", "glass pane before a backplate, one drop inverting it", pane_background),
         Case(
             "scalar_fallback",
             "scalar_rgb test render against an llvm reference",
@@ -303,7 +331,12 @@ def _other_bricks(s: CaseScene) -> CaseScene:
     return dataclasses.replace(s, shot=shot, surface=build_surface(shot.surface, seed=4).maps())
 
 
+def _pane_ior_1_9(s: CaseScene) -> CaseScene:
+    return dataclasses.replace(s, shot=s.shot.with_overrides("surface", pane_ior=1.9))
+
+
 MUTATIONS: dict[str, tuple[str, Callable[[CaseScene], CaseScene]]] = {
+    "pane_ior_changed": ("pane_background", _pane_ior_1_9),
     "elongation_across_the_heading": ("shaped_drop", _elongated_across),
     "coat_off": ("wet_coat", _coat_off),
     "green_convention_flipped": ("pbr_input", _convention_flipped),

@@ -198,3 +198,59 @@ def test_an_index_matched_cap_leaves_its_footprint_unchanged(render_variant):
     # whole footprint (rim included) must look like the bare surface. Paths through the water
     # draw their random numbers differently, so the change is about the noise (~0.8 here).
     assert matched_footprint_change() < 1.1
+
+
+def test_caps_tessellation_follows_the_drops_size_on_screen():
+    from pipeline.render.scene import CAP_CLOSE_UP, CAP_LEVELS, CAP_TESSELLATION, cap_tessellation
+
+    sizes = [0.2, 2.0, 5.0, 10.0, 20.0, 60.0, 116.0, 200.0, 2000.0]
+    levels = [cap_tessellation(px) for px in sizes]
+    assert [cap_tessellation(px) for px in sizes] == levels  # a pure function of the size
+    triangles = [t.triangles for t in levels]
+    assert triangles == sorted(triangles)  # never fewer triangles for a larger drop
+    assert levels[0].triangles <= 48 and cap_tessellation(10.0).triangles <= 48  # a few pixels: few
+    assert cap_tessellation(60.0) == CAP_TESSELLATION and levels[-1] == CAP_CLOSE_UP  # close-ups: 8x24+
+    assert all(t.smooth for t in levels) and all(t.smooth for _, t in CAP_LEVELS)  # no facets anywhere
+    # Each level's silhouette polygon strays from the circle by under a pixel at its largest size.
+    for limit, t in CAP_LEVELS:
+        assert limit / 2 * (1 - np.cos(np.pi / t.segments)) <= 0.5
+
+
+def test_small_drops_on_screen_get_the_low_tessellation():
+    from pipeline.render.scene import CAP_TESSELLATION, cap_tessellation, drop_pixels, scene_cap_tessellation
+
+    shot = small_shot(droplets={"contact_angle": 60.0})
+    small = frame_of(shot, table(shot, [[0.3, 0.3], [0.6, 0.6]], [0.0005, 0.0006]))
+    large = frame_of(shot, table(shot, [[0.5, 0.5]], [0.05]))
+    # 54 px up 0.2 m x 1.06 margin (254 px/m): a 1 mm wide drop spans about a quarter pixel.
+    assert drop_pixels(shot, small).max() < 1.0 < 20 < drop_pixels(shot, large)[0]
+    assert scene_cap_tessellation(shot, small) == cap_tessellation(0.5)
+    assert scene_cap_tessellation(shot, small).triangles < scene_cap_tessellation(shot, large).triangles
+    assert scene_cap_tessellation(shot, frame_of(shot, table(shot, [], []))) == CAP_TESSELLATION
+
+
+@pytest.mark.parametrize("rings,segments", [(2, 6), (3, 8)])
+@pytest.mark.parametrize("elongation", [1.0, 2.0])
+def test_low_tessellation_caps_keep_their_volume(rings, segments, elongation):
+    from pipeline.render.scene import CapTessellation, cap_template, caps_positions
+
+    tess = CapTessellation(rings, segments, True)
+    shot = small_shot(droplets={"contact_angle": 35.0})
+    drops = table(shot, [[0.5, 0.5]], [0.004], [elongation], [DOWN])
+    positions, normals = caps_positions(shot, frame_of(shot, drops), 1, tess)
+    verts = positions.reshape(-1, 3).astype(np.float64)
+    assert len(normals) == len(positions)  # smooth normals at the low level too
+    expected = float(drops["mass"][0]) / WATER_DENSITY
+    assert enclosed_volume(verts, cap_template(35.0, tess).faces) == pytest.approx(expected, rel=0.02)
+
+
+def test_the_updater_reads_the_pools_tessellation_back(render_variant):
+    import mitsuba as mi
+
+    from pipeline.render.scene import CapTessellation, caps_mesh, mesh_cap_tessellation
+
+    shot = small_shot()
+    for tess in (CapTessellation(2, 6, True), CapTessellation(8, 24, False), CapTessellation(16, 48, True)):
+        params = mi.traverse(caps_mesh(shot, 3, tess))
+        named = {f"drops.{key}": params[key] for key in params.keys()}
+        assert mesh_cap_tessellation(named, 3) == tess
