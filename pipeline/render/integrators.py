@@ -23,15 +23,22 @@ NAME = "droplet_path"
 SHADOW_PASSES = 6
 
 
+# The surface shape's id in the scene (render/scene.py SURFACE_ID; not imported: scene imports us).
+SURFACE_ID = "surface"
+
 def _mis_weight(pdf_a, pdf_b):
     a2 = dr.square(pdf_a)
     w = a2 / (a2 + dr.square(pdf_b))
     return dr.select(dr.isfinite(w), w, 0.0)
 
 
-def _is_droplet(si: mi.SurfaceInteraction3f, ray: mi.Ray3f):
+def _is_droplet(si: mi.SurfaceInteraction3f, ray: mi.Ray3f, surface=None):
+    """Hits on something light passes straight through: the drops, and a glass pane unless
+    `surface` (the surface's ShapePtr) is given. Shadow rays let both through (the pane with the
+    water's Fresnel, within a few per cent of glass's); the droplet mask counts drops only."""
     flags = si.bsdf(ray).flags()
-    return si.is_valid() & mi.has_flag(flags, mi.BSDFFlags.DeltaTransmission)
+    transparent = si.is_valid() & mi.has_flag(flags, mi.BSDFFlags.DeltaTransmission)
+    return transparent if surface is None else transparent & (si.shape != surface)
 
 
 class DropletPathIntegrator(mi.SamplingIntegrator):
@@ -182,7 +189,7 @@ def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
                 )
                 si = scene.ray_intersect(ray)
                 # Scalar: a miss has no BSDF at all (dereferencing it crashes), so test first.
-                if si.is_valid():
+                if si.is_valid() and si.shape.id() != SURFACE_ID:
                     mask[y, x] = float(mi.has_flag(si.bsdf(ray).flags(), mi.BSDFFlags.DeltaTransmission))
         return mask
     idx = dr.arange(mi.UInt32, width * height * n * n)
@@ -192,5 +199,6 @@ def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
     py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
     ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
     si = scene.ray_intersect(ray)
-    hits = np.array(dr.select(_is_droplet(si, ray), 1.0, 0.0), dtype=np.float32)
+    surface = next((mi.ShapePtr(shape) for shape in scene.shapes() if shape.id() == SURFACE_ID), None)
+    hits = np.array(dr.select(_is_droplet(si, ray, surface), 1.0, 0.0), dtype=np.float32)
     return hits.reshape(height, width, n * n).mean(axis=-1)

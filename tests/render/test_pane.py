@@ -195,3 +195,23 @@ def test_without_a_backplate_the_sky_shows_through(render_variant, pane_case):
     image = _render(dataclasses.replace(pane_case, shot=shot, droplets=place_droplets(shot, [], [])))
     # Through the glass and reflected by it, a uniform sky is the sky: T + R = 1 for a lossless slab.
     assert image.mean() == pytest.approx(0.5, rel=0.03)
+
+
+def test_the_droplet_mask_counts_drops_not_the_pane(render_variant):
+    import mitsuba as mi
+
+    from pipeline.render.integrators import droplet_coverage
+
+    scene = mi.load_dict({
+        "type": "scene",
+        "sensor": {
+            "type": "perspective", "fov": 30,
+            "to_world": mi.ScalarTransform4f().look_at([0, 0, 3], [0, 0, 0], [0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": 16, "height": 16},
+        },
+        "surface": {"type": "rectangle", "bsdf": {"type": "thindielectric"}},
+        "drop": {"type": "sphere", "radius": 0.2, "to_world": mi.ScalarTransform4f().translate([0, 0, 0.1]),
+                 "bsdf": {"type": "dielectric"}},
+    })
+    mask = droplet_coverage(scene)
+    assert 0.05 < mask.mean() < 0.6 and mask[0, 0] == 0.0 and mask[8, 8] == 1.0
