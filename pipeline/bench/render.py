@@ -346,7 +346,9 @@ def bench_caps_scaling(shot_path: Path | None = None, resolution=RESOLUTION) -> 
     shot = load_shot(shot_path).with_overrides("render", resolution=tuple(resolution))
     surface = build_surface(shot.surface, seed=shot.shot.seed).maps()
     print(f"  caps at {SPP} spp, {resolution[0]}x{resolution[1]}, constant coverage (update + render per frame):")
-    levers = [(label, "caps", tess, tess.triangles) for label, tess in caps_levers()]
+    # The shipped choice first: tessellation from the drops' size on screen (scene_cap_tessellation).
+    levers = [("caps by size on screen (auto)", "caps", None, -1)]
+    levers += [(label, "caps", tess, tess.triangles) for label, tess in caps_levers()]
     levers.append((f"full sphere mesh {MESH_RINGS}x{MESH_SEGMENTS} flat", "mesh", None, 2 * MESH_RINGS * MESH_SEGMENTS))
     levers.append(("analytic spheres", "spheres", None, 0))
     for label, geometry, tess, tris in levers:
@@ -359,5 +361,6 @@ def bench_caps_scaling(shot_path: Path | None = None, resolution=RESOLUTION) -> 
             figures.append((count, per_frame))
         base = figures[0][1]
         cells = ", ".join(f"{c}: {t:.3f} s ({t / base:.2f}x)" for c, t in figures)
-        print(f"    {label:30s} {tris:4d} tri/drop  {cells}")
+        per_drop = "  var" if tris < 0 else f"{tris:5d}"
+        print(f"    {label:30s} {per_drop} tri/drop  {cells}")
     print(f"  target: {DROPLET_COUNTS[-1]} drops within 2x the frame time of {DROPLET_COUNTS[0]} at constant coverage")
