@@ -41,5 +41,6 @@ wet = np.zeros((144, 256), np.float32)
 wet[:80, 80:100] = 1.0  # the sliding drop's track above it
 scene = mi.load_dict(scene_dict(shot, maps, frame_data(shot, maps, drops, wet), pool_size=2, aovs=True))
 image = np.array(mi.render(scene, spp=128, seed=1))
-rgb = denoise(image[..., :3].astype(np.float32), image[..., 8:11].astype(np.float32), image[..., 5:8].astype(np.float32))
+beauty, normal, albedo = (image[..., i:j].astype(np.float32) for i, j in ((0, 3), (5, 8), (8, 11)))
+rgb = denoise(beauty, albedo, normal)
 write_png(Path(__file__).with_name("closeup.png"), to_srgb8(rgb))
