@@ -282,11 +282,12 @@ def physical_step(
 
 def close_segments(x, y, radius, alive, stamp_x, stamp_y, segments, segment_count) -> None:
     """The end-of-frame capsule of every live drop that moved since its last one."""
-    moved = alive & ((x != stamp_x) | (y != stamp_y)) & (segment_count < segments.shape[1])
-    for i in np.flatnonzero(moved):
-        segments[i, segment_count[i]] = (stamp_x[i], stamp_y[i], x[i], y[i], radius[i])
-        segment_count[i] += 1
-        stamp_x[i], stamp_y[i] = x[i], y[i]
+    moved = np.flatnonzero(alive & ((x != stamp_x) | (y != stamp_y)) & (segment_count < segments.shape[1]))
+    segments[moved, segment_count[moved]] = np.stack(
+        [stamp_x[moved], stamp_y[moved], x[moved], y[moved], radius[moved]], axis=-1
+    )
+    segment_count[moved] += 1
+    stamp_x[moved], stamp_y[moved] = x[moved], y[moved]
 
 
 # --- the simulation of a shot under this model ---------------------------------------------------
@@ -315,9 +316,6 @@ class PhysicalSimulation:
         rng = np.random.default_rng(shot.shot.seed)
         s = initial_droplets(shot, rng)
         self._theta = shot.droplets.contact_angle
-        if shot.rain.beads:
-            beads = _scatter(rng, shot.rain.beads, self.width, self.height, shot.rain.bead_radius)
-            s = _append(s, *beads, droplet_mass(beads[2], self._theta), len(s.id))
         self.state = s
         n = len(s.id)
         self.parent = np.full(n, -1, np.int64)
@@ -333,6 +331,14 @@ class PhysicalSimulation:
         self._axes = (x_axis, v_axis)
         self._rain_rng = np.random.default_rng([shot.shot.seed, 4_9])  # rain: a stream of its own
         self.next_id = n
+        if shot.rain.beads:  # static beads, scattered over the whole surface
+            lo, hi = shot.rain.bead_radius
+            bx = rng.uniform(0.0, self.width, shot.rain.beads)
+            by = rng.uniform(0.0, self.height, shot.rain.beads)
+            radius = rng.uniform(lo, hi, shot.rain.beads)
+            self._add(bx, by, droplet_mass(radius, self._theta), np.full(len(bx), -1, np.int64))
+        s = self.state
+        n = len(s.id)
         self.water_in = float(np.sum(s.mass))
         self.water_left = 0.0
         self.water_gone = 0.0
@@ -510,22 +516,3 @@ class PhysicalSimulation:
             "heading": rows["hx"][:, None] * x_axis + rows["hy"][:, None] * v_axis,
             "parent": rows["parent"],
         }
-
-
-def _scatter(rng, count, width, height, radius_range):
-    x = rng.uniform(0.0, width, count)
-    y = rng.uniform(0.0, height, count)
-    radius = rng.uniform(radius_range[0], radius_range[1], count)
-    return x, y, radius
-
-
-def _append(state, x, y, radius, mass, first_id):
-    from .dynamics import DropletState
-
-    k = len(x)
-    zeros = np.zeros(k)
-    new = DropletState(
-        id=np.arange(first_id, first_id + k, dtype=np.int64), x=x, y=y, vx=zeros.copy(), vy=zeros.copy(),
-        radius=radius, mass=mass, alive=np.ones(k, bool), stamp_x=x.copy(), stamp_y=y.copy(),
-    )
-    return type(state)(**{f: np.concatenate([getattr(state, f), getattr(new, f)]) for f in vars(state)})
