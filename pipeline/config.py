@@ -51,12 +51,21 @@ class _Section(BaseModel):
 
 PositiveFloat = Annotated[float, Field(gt=0)]
 UnitInterval = Annotated[float, Field(ge=0, le=1)]
+# A drop's contact radius a, metres (10 um to 5 cm), and a [min, max] range of them.
+ContactRadius = Annotated[float, Field(ge=1e-5, le=0.05)]
+RadiusRange = tuple[ContactRadius, ContactRadius]
 # World coordinates and directions: a scene within 10 km of the origin (float32 in the renderer
 # keeps millimetres there).
 Coordinate = Annotated[float, Field(ge=-1e4, le=1e4)]
 Vec3 = tuple[Coordinate, Coordinate, Coordinate]
 # The longest name a file system takes is 255 bytes; frames add ".FFFF.exr" and a temporary prefix.
 NAME_MAX = 100
+
+
+def _check_range(key: str, pair: tuple[float, float]) -> None:
+    """A [min, max] key whose ends are reversed, named the way `_describe` reads it."""
+    if pair[0] > pair[1]:
+        raise ValueError(f"{key}: min {pair[0]} is larger than max {pair[1]}")
 
 
 class ShotSection(_Section):
@@ -128,10 +137,7 @@ class SurfaceSection(_Section):
 class DropletsSection(_Section):
     count: int = Field(30, ge=0, le=10_000_000)
     """Droplets present at the start."""
-    radius: tuple[Annotated[float, Field(ge=1e-5, le=0.05)], Annotated[float, Field(ge=1e-5, le=0.05)]] = (
-        0.0015,
-        0.004,
-    )
+    radius: RadiusRange = (0.0015, 0.004)
     """[min, max] contact radius a in metres, drawn uniformly (10 um to 5 cm)."""
     contact_angle: float = Field(70.0, gt=0, lt=180)
     """Contact angle theta in degrees (water on glass 20-50, on stone or paint 60-90)."""
@@ -145,8 +151,7 @@ class DropletsSection(_Section):
 
     @model_validator(mode="after")
     def _ordered(self) -> DropletsSection:
-        if self.radius[0] > self.radius[1]:
-            raise ValueError(f"radius: min {self.radius[0]} is larger than max {self.radius[1]}")
+        _check_range("radius", self.radius)
         for axis, (lo, hi) in zip("uv", self.region):
             if lo > hi:
                 raise ValueError(f"region: {axis} range [{lo}, {hi}] is reversed")
@@ -263,25 +268,17 @@ class PhysicsSection(_Section):
 class RainSection(_Section):
     rate: float = Field(0.0, ge=0, le=1e6)
     """physical: rain drops arriving per m^2 per second (model.md 4.9; 0 = none)."""
-    radius: tuple[Annotated[float, Field(ge=1e-5, le=0.05)], Annotated[float, Field(ge=1e-5, le=0.05)]] = (
-        0.0003,
-        0.0015,
-    )
+    radius: RadiusRange = (0.0003, 0.0015)
     """physical: [min, max] contact radius of arriving drops, metres, drawn uniformly."""
     beads: int = Field(0, ge=0, le=10_000_000)
     """physical: static beads on the surface at the start (small drops that move only once merged)."""
-    bead_radius: tuple[Annotated[float, Field(ge=1e-5, le=0.05)], Annotated[float, Field(ge=1e-5, le=0.05)]] = (
-        0.0002,
-        0.0008,
-    )
+    bead_radius: RadiusRange = (0.0002, 0.0008)
     """physical: [min, max] contact radius of the beads, metres."""
 
     @model_validator(mode="after")
     def _ordered(self) -> RainSection:
         for key in ("radius", "bead_radius"):
-            lo, hi = getattr(self, key)
-            if lo > hi:
-                raise ValueError(f"{key}: min {lo} is larger than max {hi}")
+            _check_range(key, getattr(self, key))
         return self
 
 

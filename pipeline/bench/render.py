@@ -69,25 +69,10 @@ def _scaling(
 ) -> tuple[float, float]:
     """(seconds per frame: update + render, seconds to build the scene) for `count` droplets;
     `same_cover` shrinks them so they cover as much of the surface as DROPLET_COUNTS[0] do."""
-    from ..render.frame import FrameData
-
     rng = np.random.default_rng(1)
-    frames = []
-    for _ in range(3):
-        centres, radii = _random_droplets(shot, count, rng)
-        if same_cover:  # keep the covered area (and so the light paths through water) fixed
-            centres, radii = _random_droplets(shot, count, rng, math.sqrt(DROPLET_COUNTS[0] / count))
-        # Sliding drops for the caps: elongation 1..2, headings anywhere in the surface's plane.
-        x_axis, v_axis, _ = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
-        turn = rng.uniform(0, 2 * np.pi, count)[:, None]
-        frames.append(
-            FrameData(
-                centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo,
-                coat=np.zeros((64, 64), np.float32) if shot.trail.wet_coat > 0 else None,
-                elongation=rng.uniform(1.0, 2.0, count),
-                heading=np.cos(turn) * x_axis + np.sin(turn) * v_axis,
-            )
-        )
+    # Constant coverage: radii shrink so all counts cover what DROPLET_COUNTS[0] drops do.
+    scale = math.sqrt(DROPLET_COUNTS[0] / count) if same_cover else 1.0
+    frames = _drop_frames(shot, surface, count, rng, scale)
     from ..render import scene as scene_module
 
     kept = scene_module.scene_cap_tessellation

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..io.images import read_image
-from .sampling import bilinear_normal
+from .sampling import bilinear_normal, texel_corners
 from .surface import relative_luminance
 from .trail import FASTMATH
 
@@ -280,16 +280,7 @@ def sample_scalar(field: np.ndarray, u: float, v: float) -> float:
     Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
     outermost texel centres the edge texels extend (clamp), exactly as `bilinear_normal`.
     """
-    rows = field.shape[0]
-    cols = field.shape[1]
-    fx = min(max(u * cols - 0.5, 0.0), cols - 1.0)
-    fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
-    c0 = int(fx)
-    r0 = int(fy)
-    c1 = min(c0 + 1, cols - 1)
-    r1 = min(r0 + 1, rows - 1)
-    tx = fx - c0
-    ty = fy - r0
+    r0, r1, c0, c1, tx, ty = texel_corners(field.shape[0], field.shape[1], u, v)
     top = field[r0, c0] + tx * (field[r0, c1] - field[r0, c0])
     bottom = field[r1, c0] + tx * (field[r1, c1] - field[r1, c0])
     return top + ty * (bottom - top)

@@ -15,22 +15,24 @@ from .trail import FASTMATH
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def texel_corners(rows: int, cols: int, u: float, v: float) -> tuple[int, int, int, int, float, float]:
+    """(r0, r1, c0, c1, tx, ty): the four texels around (u, v) and the weights between them,
+    edge texels extended beyond the outermost texel centres (clamp)."""
+    fx = min(max(u * cols - 0.5, 0.0), cols - 1.0)
+    fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
+    c0 = int(fx)
+    r0 = int(fy)
+    return r0, min(r0 + 1, rows - 1), c0, min(c0 + 1, cols - 1), fx - c0, fy - r0
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def bilinear_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
     """Bilinear interpolation (not yet normalised) of a (rows, cols, 3) normal map at (u, v).
 
     Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
     edges the edge texels extend (clamp), as the render's bitmap lookup does.
     """
-    rows = normals.shape[0]
-    cols = normals.shape[1]
-    fx = min(max(u * cols - 0.5, 0.0), cols - 1.0)
-    fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
-    c0 = int(fx)
-    r0 = int(fy)
-    c1 = min(c0 + 1, cols - 1)
-    r1 = min(r0 + 1, rows - 1)
-    tx = fx - c0
-    ty = fy - r0
+    r0, r1, c0, c1, tx, ty = texel_corners(normals.shape[0], normals.shape[1], u, v)
     w00 = (1.0 - tx) * (1.0 - ty)
     w01 = tx * (1.0 - ty)
     w10 = (1.0 - tx) * ty

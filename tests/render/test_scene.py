@@ -332,13 +332,11 @@ def test_a_droplet_refracts_the_surface_behind_it(render_variant):
     assert under_matched < 1.5
 
 
-def gloss_ratio(wet_roughness: float, dry_roughness: float) -> float:
-    """Brightness of a wet stripe under the window relative to the same pixels dry, divided by
-    the same ratio for pixels off the stripe (flat plaster, no wet darkening)."""
-    shot = small_shot(
-        surface={"texture": "flat", "resolution": 32},
-        trail={"wet_roughness": wet_roughness, "dry_roughness": dry_roughness, "wet_darkening": 0.0},
-    )
+def wet_stripe_ratios(trail: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A fully wet stripe (u in [0.25, 0.75]) over flat plaster under the window, rendered wet and
+    dry with the given [trail] keys: (wet / dry brightness per pixel over the surface's rows,
+    columns on the stripe, columns off it)."""
+    shot = small_shot(surface={"texture": "flat", "resolution": 32}, trail={"wet_darkening": 0.0, **trail})
     surface = build_surface(shot.surface)
     wet = np.zeros((64, 64), np.float32)
     wet[:, 16:48] = 1.0  # u in [0.25, 0.75]
@@ -351,7 +349,13 @@ def gloss_ratio(wet_roughness: float, dry_roughness: float) -> float:
     rows = slice(int(h / 2 - 0.8 * half), int(h / 2 + 0.8 * half))
     on = (cols > 0.3) & (cols < 0.7)
     off = ((cols > 0.06) & (cols < 0.2)) | ((cols > 0.8) & (cols < 0.94))
-    ratio = wet_img[rows] / np.maximum(dry_img[rows], 1e-6)
+    return wet_img[rows] / np.maximum(dry_img[rows], 1e-6), on, off
+
+
+def gloss_ratio(wet_roughness: float, dry_roughness: float) -> float:
+    """Brightness of a wet stripe under the window relative to the same pixels dry, divided by
+    the same ratio for pixels off the stripe (flat plaster, no wet darkening)."""
+    ratio, on, off = wet_stripe_ratios({"wet_roughness": wet_roughness, "dry_roughness": dry_roughness})
     return float(ratio[:, on].mean() / ratio[:, off].mean())
 
 
@@ -441,22 +445,7 @@ def test_sunlit_droplets_are_not_black(render_variant):
 def coat_sharpness(wet_coat: float) -> float:
     """How much a fully wet stripe under the window outshines the same pixels dry, over the same
     ratio off the stripe, with roughness and colour the same wet and dry: only the coat differs."""
-    shot = small_shot(
-        surface={"texture": "flat", "resolution": 32},
-        trail={"wet_roughness": 0.6, "dry_roughness": 0.6, "wet_darkening": 0.0, "wet_coat": wet_coat},
-    )
-    surface = build_surface(shot.surface)
-    wet = np.zeros((64, 64), np.float32)
-    wet[:, 16:48] = 1.0  # u in [0.25, 0.75]
-    wet_img = render_single(shot, surface, [], [], wetness=wet).mean(axis=-1)
-    dry_img = render_single(shot, surface, [], []).mean(axis=-1)
-    h, w = wet_img.shape
-    half = 0.94 * h / 2
-    cols = (np.arange(w) + 0.5 - w / 2) / (2 * half) + 0.5
-    rows = slice(int(h / 2 - 0.8 * half), int(h / 2 + 0.8 * half))
-    on = (cols > 0.3) & (cols < 0.7)
-    off = ((cols > 0.06) & (cols < 0.2)) | ((cols > 0.8) & (cols < 0.94))
-    ratio = wet_img[rows] / np.maximum(dry_img[rows], 1e-6)
+    ratio, on, off = wet_stripe_ratios({"wet_roughness": 0.6, "dry_roughness": 0.6, "wet_coat": wet_coat})
     # The sharp coat concentrates the window's reflection: the brightest wet pixels gain most.
     return float(np.percentile(ratio[:, on], 95) / ratio[:, off].mean())
 
