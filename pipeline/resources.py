@@ -80,8 +80,12 @@ def simulation_estimate(shot: Shot) -> Estimate:
 
 
 def render_estimate(shot: Shot) -> Estimate:
+    from .render.channels import tensor_channels
+    from .render.outputs import frame_channels
+
     width, height = shot.render.resolution
-    channels = 12 + 1 if shot.render.aovs else 4
+    # The rendered tensor (beauty and AOVs) and every output's EXR channels.
+    channels = tensor_channels(shot.render.aovs) + len(frame_channels(shot))
     pixels = width * height
     memory = (
         pixels * channels * RENDER_BYTES_PER_PIXEL_CHANNEL

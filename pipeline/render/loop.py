@@ -4,9 +4,11 @@ Everything comes from the simulation output (`io.simframes`): surface maps, drop
 wetness maps, so a simulation folder alone is enough to render. One Mitsuba scene per process,
 built from the first frame to render and then updated in place frame by frame
 (`update.FrameUpdater`), so after frame 1 nothing is compiled again. Each frame is
-written atomically as `frames/<shot>.FFFF.exr`: half RGBA in linear Rec.709, optional AOVs
-(Z, N, albedo, droplet mask) and header attributes that say how it was made. Frames already on
-disk are skipped unless `overwrite`, so an interrupted batch resumes where it stopped.
+written atomically as `frames/<shot>.FFFF.exr`: the channels of every enabled output
+(`outputs`: the beauty, the AOVs, the drop mask, ...) and header attributes that say how it was
+made; the loop names no output. Frames already on disk with the same keys are skipped unless
+`overwrite`, so an interrupted batch resumes where it stopped; finishers (previews, the contact
+sheet) then run on the frames on disk.
 """
 
 from __future__ import annotations
@@ -16,19 +18,22 @@ from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import colour
 import numpy as np
 
 from .. import __version__
 from ..config import Shot
-from ..io.images import read_exr, read_exr_header, to_srgb8, write_exr, write_png
+from ..io.images import read_exr_header, write_exr
 from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
+from .channels import GUIDES, aov_list, aov_slices, tensor_channels
+from .outputs import FrameContext, enabled_outputs, finishers
+
+if TYPE_CHECKING:
+    from .frame import FrameData
 
 REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
-# Coverage samples per pixel side for the droplet mask (n x n primary rays per pixel).
-MASK_SUBSAMPLES = 2
 
 
 def chromaticities() -> tuple[float, ...]:
@@ -65,16 +70,14 @@ def frame_is_current(path: Path, keys: FrameKeys) -> bool:
 
 
 def frame_attributes(
-    shot: Shot, frame: int, spp: int, seed: int, variant: str, keys: FrameKeys | None = None,
-    denoised: str | None = None,
+    shot: Shot, frame: int, spp: int, seed: int, variant: str, keys: FrameKeys | None = None
 ) -> dict[str, Any]:
-    """The header of a frame; `denoised`: what denoised it (e.g. 'oidn 2.5.1'), None if nothing did."""
+    """The header every frame carries (each output adds its own, e.g. the beauty's `denoised`)."""
     import mitsuba as mi
 
     made_from = {} if keys is None else {"simulationKey": keys.simulation, "renderKey": keys.render}
     return {
         **made_from,
-        **({} if denoised is None else {"denoised": denoised}),
         "chromaticities": chromaticities(),
         "shot": shot.shot.name,
         "frame": int(frame),
@@ -84,69 +87,6 @@ def frame_attributes(
         "pipelineVersion": f"droplets {__version__}",
         "mitsubaVersion": mi.__version__,
     }
-
-
-def exr_channels(
-    image: np.ndarray, mask: np.ndarray | None, denoised: np.ndarray | None = None, aovs: bool | None = None
-) -> dict[str, np.ndarray]:
-    """Name the rendered tensor's channels as compositing tools expect.
-
-    image: (H, W, 4) RGBA, or (H, W, 11) RGBA + depth, sh_normal xyz, albedo rgb (the `aov`
-    integrator's order). mask: (H, W) droplet coverage or None. denoised: (H, W, 3) RGB or None;
-    given, it is the main RGB (alpha stays the render's) and the noisy beauty becomes the layer
-    `noisy.R/G/B`. aovs: write the AOVs (default: when the image has them).
-    """
-    aovs = image.shape[-1] > 4 if aovs is None else aovs and image.shape[-1] > 4
-    if denoised is None:
-        channels = {"RGBA": image[..., :4].astype(np.float16)}
-    else:
-        channels = {"RGBA": np.concatenate([denoised[..., :3], image[..., 3:4]], axis=-1).astype(np.float16)}
-        for i, c in enumerate("RGB"):
-            channels[f"noisy.{c}"] = image[..., i].astype(np.float16)
-    if aovs:
-        alpha = image[..., 3]
-        depth = image[..., 4].astype(np.float32)
-        # The film averages depth over all of a pixel's samples, misses counting 0: dividing by
-        # the coverage (alpha) gives the mean depth of the hits. No hit: far away, as compositors
-        # read Z.
-        with np.errstate(divide="ignore", invalid="ignore"):
-            channels["Z"] = np.where(alpha > 1e-4, depth / alpha, np.inf).astype(np.float32)
-        for i, axis in enumerate("XYZ"):
-            channels[f"N.{axis}"] = image[..., 5 + i].astype(np.float16)
-        for i, c in enumerate("RGB"):
-            channels[f"albedo.{c}"] = image[..., 8 + i].astype(np.float16)
-    if mask is not None:
-        channels["droplet.Y"] = mask.astype(np.float16)
-    return channels
-
-
-# --- previews ------------------------------------------------------------------------------
-
-
-def contact_sheet(pngs: Sequence[Path], path: Path, columns: int = 6, thumb_width: int = 240) -> Path | None:
-    """Tile frame previews into one PNG (thumbnails, in frame order)."""
-    import imageio.v3 as iio
-    from PIL import Image
-
-    if not pngs:
-        return None
-    thumbs = []
-    for p in pngs:
-        img = Image.fromarray(iio.imread(p)[..., :3])
-        h = max(1, round(img.height * thumb_width / img.width))
-        thumbs.append(np.asarray(img.resize((thumb_width, h), Image.Resampling.LANCZOS)))
-    h, w = thumbs[0].shape[:2]
-    cols = min(columns, len(thumbs))
-    rows = -(-len(thumbs) // cols)
-    gap = 4
-    sheet = np.full((rows * (h + gap) + gap, cols * (w + gap) + gap, 3), 24, dtype=np.uint8)
-    for i, t in enumerate(thumbs):
-        r, c = divmod(i, cols)
-        sheet[
-            gap + r * (h + gap) : gap + r * (h + gap) + h, gap + c * (w + gap) : gap + c * (w + gap) + w
-        ] = t[:h, :w]
-    write_png(path, sheet)
-    return path
 
 
 # --- sample passes -------------------------------------------------------------------------
@@ -214,8 +154,16 @@ class RenderResult:
     denoise_seconds: list[float] = field(default_factory=list)
     """Per rendered frame, with render.denoise: the part of `seconds` spent denoising (guides + OIDN)."""
     variant: str = ""
-    previews: list[Path] = field(default_factory=list)
-    contact_sheet: Path | None = None
+    finished: dict[str, list[Path]] = field(default_factory=dict)
+    """What each finisher that ran wrote or kept, by its name."""
+
+    @property
+    def previews(self) -> list[Path]:
+        return self.finished.get("previews", [])
+
+    @property
+    def contact_sheet(self) -> Path | None:
+        return next(iter(self.finished.get("contact_sheet", [])), None)
 
 
 class ShotRenderer:
@@ -247,17 +195,20 @@ class ShotRenderer:
         # (640x360, 32 spp: 8.9 s against 2.1 s plain + 1.0 s for an aov-only pass at 32 spp).
         self._guide_integrator = None
         if shot.render.denoise and not shot.render.aovs:
-            self._guide_integrator = mi.load_dict({"type": "aov", "aovs": "n:sh_normal,alb:albedo"})
+            self._guide_integrator = mi.load_dict({"type": "aov", "aovs": aov_list(GUIDES)})
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
         self._pending: tuple[int, Future] | None = None
         # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
         self.pass_limit = MAX_PASS_SAMPLES
 
+    current: FrameData | None = None
+    """The FrameData the scene was last updated from."""
+
     def prefetch(self, frame: int, executor: Executor) -> None:
         """Start reading `frame`'s simulation output on `executor`; `update(frame)` will use it."""
         self._pending = (frame, executor.submit(self.frame_data, frame))
 
-    def frame_data(self, frame: int):
+    def frame_data(self, frame: int) -> FrameData:
         return self._frame_data(
             self.shot,
             self.surface,
@@ -269,6 +220,7 @@ class ShotRenderer:
         pending, self._pending = self._pending, None
         data = pending[1].result() if pending is not None and pending[0] == frame else self.frame_data(frame)
         self.updater.update(data)
+        self.current = data
 
     def render_frame(self, frame: int, spp: int | None = None, seed: int | None = None) -> np.ndarray:
         """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs]).
@@ -317,19 +269,29 @@ class ShotRenderer:
         """(albedo, normal), each (H, W, 3) float32, of the frame the scene is at: the AOVs of
         `image` when it has them, else a pass of the `aov` integrator alone at GUIDE_SPP (a power
         of two up to SMALL_PASS_SPP, so byte-identical on every run and thread count)."""
-        if image.shape[-1] >= 11:
-            return image[..., 8:11], image[..., 5:8]
+        if image.shape[-1] >= tensor_channels(aovs=True):
+            where = aov_slices()
+            return image[..., where["albedo"]], image[..., where["normal"]]
         if self._guide_integrator is None:
             raise ValueError("denoise_guides: the renderer was built without render.denoise")
         spp = 1 << (min(GUIDE_SPP, self.shot.render.spp).bit_length() - 1)
         guides = np.array(self.mi.render(self.scene, integrator=self._guide_integrator, spp=spp, seed=seed))
-        return guides[..., 3:6].astype(np.float32), guides[..., 0:3].astype(np.float32)
+        where = aov_slices(GUIDES, start=0)
+        return guides[..., where["albedo"]].astype(np.float32), guides[..., where["normal"]].astype(np.float32)
 
-    def droplet_mask(self) -> np.ndarray:
-        """Fraction of each pixel's primary rays (n x n stratified) that hit a droplet first."""
-        from .integrators import droplet_coverage
 
-        return droplet_coverage(self.scene, MASK_SUBSAMPLES)
+# --- the loop ------------------------------------------------------------------------------
+
+
+def frames_to_render(
+    shot: Shot, paths: ShotPaths, frames: Sequence[int], keys: FrameKeys, overwrite: bool, result: RenderResult
+) -> list[int]:
+    """The frames of `frames` not on disk with these keys (all with `overwrite`); fills the
+    result's skipped and stale lists."""
+    todo = [f for f in frames if overwrite or not frame_is_current(paths.frame(shot.shot.name, f), keys)]
+    result.skipped = [f for f in frames if f not in todo]
+    result.stale = [f for f in todo if not overwrite and paths.frame(shot.shot.name, f).exists()]
+    return todo
 
 
 def render_shot(
@@ -342,86 +304,82 @@ def render_shot(
     progress: Callable[[int, int], None] | None = None,
     sim: ShotPaths | None = None,
     renderer: ShotRenderer | None = None,
+    finish: Sequence[str] = (),
 ) -> RenderResult:
     """Render `frames` of a simulated shot (simulation in `sim`, default `paths`) into
-    paths.frames; returns what was done. `renderer`: an already built scene to reuse (bench)."""
+    paths.frames, then run the finishers `finish` (`preview`: the previews and the contact
+    sheet) on them; returns what was done. `renderer`: an already built scene to reuse (bench)."""
     result = RenderResult(variant=variant)
     sim = sim if sim is not None else paths
     keys = frame_keys(shot, sim)
-    todo = [f for f in frames if overwrite or not frame_is_current(paths.frame(shot.shot.name, f), keys)]
-    result.skipped = [f for f in frames if f not in todo]
-    result.stale = [f for f in todo if not overwrite and paths.frame(shot.shot.name, f).exists()]
+    todo = frames_to_render(shot, paths, frames, keys, overwrite, result)
     _remove_stale_partials(paths)
-    denoiser = None
-    if shot.render.denoise and todo:  # pyoidn missing: one line before any bar or frame
-        from .denoise import denoise, oidn_version
-
-        denoiser = f"oidn {oidn_version()}"
+    outputs = enabled_outputs(shot)
+    if todo:
+        for output in outputs:  # a missing library: one line before any bar or frame
+            output.prepare(shot)
     if progress is not None:
         progress(0, len(todo))
     if todo:
         if renderer is None:
             renderer = ShotRenderer(shot, sim, todo, variant)
-        spp = shot.render.spp
-        # Reading frame f + 1 and writing frame f - 1 run on a worker thread while frame f
-        # renders (drjit releases the GIL while its kernels run), hiding the file I/O.
-        with ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-io") as io:
-            writing: Future | None = None
-            for done, frame in enumerate(todo, start=1):
-                start = time.perf_counter()
-                image = renderer.render_frame(frame, spp=spp, seed=frame)
-                denoised = None
-                if denoiser is not None:
-                    started = time.perf_counter()
-                    albedo, normal = renderer.denoise_guides(image, frame)
-                    denoised = denoise(image[..., :3], albedo, normal)
-                    result.denoise_seconds.append(time.perf_counter() - started)
-                mask = renderer.droplet_mask() if shot.render.aovs else None
-                if done < len(todo):
-                    renderer.prefetch(todo[done], io)
-                if writing is not None:
-                    writing.result()  # one frame in flight at most; raises what the write raised
-                writing = io.submit(
-                    _write_frame, shot, paths, frame, image, mask, spp, variant, preview, keys, denoised, denoiser
-                )
-                result.rendered.append(frame)
-                result.seconds.append(time.perf_counter() - start)
-                if progress is not None and done < len(todo):
-                    progress(done, len(todo))
-            if writing is not None:
-                writing.result()
-            if progress is not None:
-                progress(len(todo), len(todo))
-    if preview:
-        result.previews = _previews_for(shot, paths, frames)
-        result.contact_sheet = contact_sheet(result.previews, paths.frames / f"{shot.shot.name}.contact.png")
+        _render_frames(shot, paths, todo, renderer, outputs, keys, result, progress)
+    wanted = (*finish, *(PREVIEW_FINISHERS if preview else ()))
+    for finisher in finishers(wanted):
+        result.finished[finisher.name] = finisher.run(shot, paths, frames)
     return result
 
 
-def _write_frame(
-    shot: Shot, paths: ShotPaths, frame: int, image: np.ndarray, mask, spp: int, variant: str, preview: bool,
-    keys: FrameKeys, denoised: np.ndarray | None = None, denoiser: str | None = None,
+# What `preview=True` (`droplets render --preview`) asks for.
+PREVIEW_FINISHERS = ("previews", "contact_sheet")
+
+
+def _render_frames(
+    shot: Shot, paths: ShotPaths, todo: Sequence[int], renderer: ShotRenderer, outputs, keys: FrameKeys,
+    result: RenderResult, progress: Callable[[int, int], None] | None,
 ) -> None:
-    out = paths.frame(shot.shot.name, frame)
-    channels = exr_channels(image, mask, denoised, aovs=shot.render.aovs)
-    write_exr(out, channels, frame_attributes(shot, frame, spp, frame, variant, keys, denoiser))
-    if preview:
-        rgb = image[..., :3] if denoised is None else denoised
-        write_png(paths.frame(shot.shot.name, frame, "png"), to_srgb8(rgb))
+    """Render each frame, compute every enabled output into one EXR and write it atomically."""
+    spp = shot.render.spp
+    # Reading frame f + 1 and writing frame f - 1 run on a worker thread while frame f
+    # renders (drjit releases the GIL while its kernels run), hiding the file I/O.
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-io") as io:
+        writing: Future | None = None
+        for done, frame in enumerate(todo, start=1):
+            start = time.perf_counter()
+            image = renderer.render_frame(frame, spp=spp, seed=frame)
+            ctx = FrameContext(
+                shot=shot, frame=frame, seed=frame, spp=spp, renderer=renderer, image=image,
+                frame_data=renderer.current, neighbour=renderer.frame_data, plan=getattr(renderer, "plan", None),
+            )
+            channels: dict[str, np.ndarray] = {}
+            header = frame_attributes(shot, frame, spp, frame, renderer.variant, keys)
+            for output in outputs:
+                channels.update(_checked(output, shot, output.compute(ctx)))
+                header.update(output.header(ctx))
+            if ctx.denoise_seconds:
+                result.denoise_seconds.append(ctx.denoise_seconds)
+            if done < len(todo):
+                renderer.prefetch(todo[done], io)
+            if writing is not None:
+                writing.result()  # one frame in flight at most; raises what the write raised
+            writing = io.submit(write_exr, paths.frame(shot.shot.name, frame), channels, header)
+            result.rendered.append(frame)
+            result.seconds.append(time.perf_counter() - start)
+            if progress is not None and done < len(todo):
+                progress(done, len(todo))
+        if writing is not None:
+            writing.result()
+        if progress is not None:
+            progress(len(todo), len(todo))
 
 
-def _previews_for(shot: Shot, paths: ShotPaths, frames: Sequence[int]) -> list[Path]:
-    """PNG previews of `frames`, made from the EXRs on disk for frames rendered earlier."""
-    pngs = []
-    for f in frames:
-        png = paths.frame(shot.shot.name, f, "png")
-        exr = paths.frame(shot.shot.name, f)
-        if not png.exists() and exr.exists():
-            channels, _ = read_exr(exr)
-            write_png(png, to_srgb8(channels["RGBA"][..., :3]))
-        if png.exists():
-            pngs.append(png)
-    return pngs
+def _checked(output, shot: Shot, computed: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """An output writes exactly the channels it declares (the estimates read those), in their types."""
+    declared = {c.name: np.dtype(c.dtype) for c in output.channels(shot)}
+    got = {name: a.dtype for name, a in computed.items()}
+    if got != declared:
+        raise ValueError(f"output {output.name!r} computed {got}, declared {declared}")
+    return computed
 
 
 def _remove_stale_partials(paths: ShotPaths) -> None:

@@ -32,6 +32,7 @@ from ..config import Shot
 from ..geometry import surface_frame
 from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
+from .channels import aov_list
 from .frame import FrameData
 
 AIR_IOR = 1.000277
@@ -370,10 +371,7 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
         inner["eta"] = shot.droplets.ior / AIR_IOR
     if not aovs:
         return inner
-    return {"type": "aov", "aovs": "z:depth,n:sh_normal,alb:albedo", "image": inner}
-
-
-AOV_CHANNELS = ("Z", "N.X", "N.Y", "N.Z", "albedo.R", "albedo.G", "albedo.B")
+    return {"type": "aov", "aovs": aov_list(), "image": inner}
 
 
 def scene_dict(
