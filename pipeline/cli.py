@@ -33,14 +33,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"droplets: error: {message} (see `{self.prog} --help`)\n")
 
 
-def check_resources(shot: Shot, out: ShotPaths, frames: int | None = None, render: bool = False) -> None:
-    """Refuse up front what this machine cannot hold (memory, disk), naming the keys to lower."""
+def check_resources(
+    shot: Shot, out: ShotPaths, frames: int | None = None, render: bool = False, source: Path | None = None
+) -> None:
+    """Refuse up front what this machine cannot hold (memory, disk), naming the shot file
+    `source` and the keys to lower."""
     from .resources import check_disk, check_memory, render_estimate, simulation_estimate
 
-    check_memory(simulation_estimate(shot), "simulate")
-    check_disk(shot, out.root, frames)
+    check_memory(simulation_estimate(shot), "simulate", source=source)
+    check_disk(shot, out.root, frames, source=source)
     if render:
-        check_memory(render_estimate(shot), "render")
+        check_memory(render_estimate(shot), "render", source=source)
 
 
 def writable_output(paths: ShotPaths) -> ShotPaths:
@@ -155,7 +158,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     shot = load_shot(args.shot)
     paths = writable_output(shot_paths(shot.shot.name, args.out))
-    check_resources(shot, paths, frames=args.frames)
+    check_resources(shot, paths, frames=args.frames, source=args.shot)
     manifest = simulate_shot(shot, paths, args.frames, _progress_bar(f"simulate {shot.shot.name}"))
     rate = manifest["droplet_substeps"] / max(manifest["seconds"], 1e-9)
     print(
@@ -171,7 +174,7 @@ def cmd_preview(args: argparse.Namespace) -> int:
 
     shot = load_shot(args.shot)
     paths = writable_output(shot_paths(shot.shot.name, args.out))
-    check_resources(shot, paths)
+    check_resources(shot, paths, source=args.shot)
     ensure_simulation(shot, paths, shot.shot.frames, _progress_bar(f"simulate {shot.shot.name}"))
     for written in write_preview(shot, paths):
         print(written)
@@ -292,7 +295,7 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
         out = writable_output(shot_paths(shot.shot.name, args.out))
         sim = _simulation_folder(args.sim, f"--sim {args.sim}") if args.sim is not None else out
     frames = parse_frames(args.frames, shot.shot.frames)
-    check_resources(shot, out, render=True)
+    check_resources(shot, out, render=True, source=sim.shot_file if given.is_dir() else given)
     if shot.render.denoise:  # pyoidn missing or broken: say so before anything is simulated
         from .render.denoise import oidn_version
 

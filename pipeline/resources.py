@@ -99,23 +99,31 @@ def render_estimate(shot: Shot) -> Estimate:
     return Estimate(memory, what)
 
 
-def check_memory(estimate: Estimate, stage: str, available: int | None = None) -> None:
+def _where(source: Path | None, stage: str) -> str:
+    """The start of a refusal: the shot file it is about (when known), then the stage."""
+    return stage if source is None else f"{source}: {stage}"
+
+
+def check_memory(estimate: Estimate, stage: str, available: int | None = None, source: Path | None = None) -> None:
+    """Refuse a job needing more than MEMORY_SHARE of the available memory; `source`: the shot
+    file, named first in the refusal."""
     available = available_memory() if available is None else available
     if estimate.memory > MEMORY_SHARE * available:
         raise InputError(
-            f"{stage}: needs about {estimate.memory / GIB:.1f} GiB of memory for {estimate.what}; "
+            f"{_where(source, stage)}: needs about {estimate.memory / GIB:.1f} GiB of memory for {estimate.what}; "
             f"this machine has {available / GIB:.1f} GiB available: lower those keys"
         )
 
 
-def check_disk(shot: Shot, out: Path, frames: int | None = None) -> None:
-    """The simulation output must fit on the disk that holds `out`."""
+def check_disk(shot: Shot, out: Path, frames: int | None = None, source: Path | None = None) -> None:
+    """The simulation output must fit on the disk that holds `out`; `source`: the shot file."""
     frames = shot.shot.frames if frames is None else frames
     need = frames * (drop_count(shot) * DISK_BYTES_PER_DROPLET + _texels(shot) * 4)
     folder = next((p for p in (out, *out.parents) if p.exists()), Path("."))
     free = shutil.disk_usage(folder).free
     if need > free:
         raise InputError(
-            f"simulate: {frames} frames of {drop_count(shot)} drops take about {need / GIB:.1f} GiB on disk, "
+            f"{_where(source, 'simulate')}: {frames} frames of {drop_count(shot)} drops take about "
+            f"{need / GIB:.1f} GiB on disk, "
             f"{folder} has {free / GIB:.1f} GiB free: lower shot.frames or droplets.count"
         )

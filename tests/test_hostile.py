@@ -232,9 +232,11 @@ def test_a_job_too_big_for_memory_is_refused_with_the_keys_to_lower(tmp_path, ca
 
     monkeypatch.setattr(resources, "available_memory", lambda: 4 * resources.GIB)
     shot = shot_file(tmp_path, base=BASE.replace("count = 3", "count = 10000000"))
-    refused(tmp_path, capsys, ["simulate", str(shot), "--out", "{out}"], "GiB", "droplets.count")
+    err = refused(tmp_path, capsys, ["simulate", str(shot), "--out", "{out}"], "GiB", "droplets.count")
+    assert err.startswith(f"droplets: error: {shot}: simulate:"), err  # the shot file first
     shot = shot_file(tmp_path, "[render]\nresolution = [16384, 16384]\n")
-    refused(tmp_path, capsys, ["render", str(shot), "--out", "{out}"], "GiB", "render.resolution")
+    err = refused(tmp_path, capsys, ["render", str(shot), "--out", "{out}"], "GiB", "render.resolution")
+    assert err.startswith(f"droplets: error: {shot}: render:"), err
 
 
 def test_too_little_disk_is_refused_up_front(tmp_path, capsys, monkeypatch):

@@ -6,6 +6,9 @@ only contract between the stages.
   nothing from `pipeline.render`.
 - `pipeline.render` imports nothing from `pipeline.sim`: it reads the simulation through `io`.
 - No stage imports the test support, the benchmarks or the CLI.
+- Drop geometries (`pipeline.render.geometries.<name>`) do not import each other, nor outputs
+  (`pipeline.render.outputs.<name>`): each reaches the others only through its package's `base`
+  and the registry in its `__init__`.
 
 Imports are read from the source with `ast`, function-level (lazy) imports included.
 """
@@ -55,6 +58,12 @@ def violations(module: str, imports: set[str]) -> list[str]:
         return any(name == p or name.startswith(p + ".") for p in packages)
 
     bad = []
+    for family in FAMILIES:
+        mine = _member(module, family)
+        for name in sorted(imports):
+            other = _member(name, family)
+            if mine and other and other != mine:
+                bad.append(f"{module} imports another of {family} ({name}); share code through {family}.base")
     for name in sorted(imports):
         leaf_ok = within(name, "pipeline.io", "pipeline.errors")
         if within(module, "pipeline.io") and within(name, "pipeline") and not leaf_ok:
@@ -70,6 +79,21 @@ def violations(module: str, imports: set[str]) -> list[str]:
             if within(name, "pipeline.testing", "pipeline.bench", "pipeline.cli"):
                 bad.append(f"{module} imports {name}")
     return bad
+
+
+# Packages whose modules are plug-ins chosen by name: none may import another.
+FAMILIES = ("pipeline.render.geometries", "pipeline.render.outputs")
+# The modules of a family everyone may import (the interface and what is shared).
+SHARED = ("base",)
+
+
+def _member(name: str, family: str) -> str | None:
+    """The plug-in of `family` that module `name` is (or lies in), None for the package, its
+    shared modules and anything outside it."""
+    if not name.startswith(family + "."):
+        return None
+    first = name[len(family) + 1 :].split(".")[0]
+    return None if first in SHARED else first
 
 
 def package_modules() -> list[Path]:
@@ -93,10 +117,26 @@ def test_the_package_keeps_the_import_rule():
         ("pipeline.render.scene", "from ..sim.surface import build_surface"),
         ("pipeline.io.images", "from ..config import Shot"),
         ("pipeline.render.loop", "from pipeline.testing import refcases"),
+        ("pipeline.render.geometries.caps", "from .spheres import sphere_matrix"),
+        ("pipeline.render.geometries.mesh", "def f():\n    from pipeline.render.geometries.caps import cap_template\n"),
+        ("pipeline.render.outputs.mask", "from .aovs import DEPTH"),
     ],
 )
 def test_the_rule_check_catches_a_crossing(module, source):
     assert violations(module, imported_modules(source, module))
+
+
+@pytest.mark.parametrize(
+    ("module", "source", "is_package"),
+    [
+        ("pipeline.render.geometries.caps", "from .base import Geometry", False),
+        ("pipeline.render.geometries", "from .caps import Caps\nfrom .mesh import Mesh", True),
+        ("pipeline.render.outputs.beauty", "from ..channels import BEAUTY\nfrom .base import Output", False),
+        ("pipeline.render.scene", "from .geometries import geometry_for", False),
+    ],
+)
+def test_plugins_may_import_their_base_and_the_registry_all_of_them(module, source, is_package):
+    assert not violations(module, imported_modules(source, module, is_package))
 
 
 @pytest.mark.slow

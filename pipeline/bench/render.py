@@ -5,9 +5,9 @@
    pipeline's overhead (target <= 1.05).
 2. The same frames with the scene rebuilt by `mi.load_dict` every frame (target: the pipeline at
    least 2x faster).
-3. Seconds per frame for 10 .. 10000 droplets at a fixed spp, as pool spheres (what the pipeline
-   uses up to scene.MESH_ABOVE droplets) and as one merged triangle mesh of low-poly spheres
-   (used above that; its BVH is rebuilt every frame).
+3. Seconds per frame for 10 .. 10000 droplets at a fixed spp, as pool spheres and as one merged
+   triangle mesh of low-poly spheres (its BVH is rebuilt every frame), then the caps (the
+   default geometry) per tessellation lever.
 All figures are ratios of times measured here, in this process, on the same machine.
 """
 
@@ -73,18 +73,17 @@ def _scaling(
     # Constant coverage: radii shrink so all counts cover what DROPLET_COUNTS[0] drops do.
     scale = math.sqrt(DROPLET_COUNTS[0] / count) if same_cover else 1.0
     frames = _drop_frames(shot, surface, count, rng, scale)
-    from ..render import scene as scene_module
-
-    kept = scene_module.scene_cap_tessellation
-    if tess is not None:  # a lever of the caps' tessellation, for this measurement only
-        scene_module.scene_cap_tessellation = lambda shot, first: tess
-    try:
-        return _scaled_frames(shot, surface, frames, count, geometry, spp)
-    finally:
-        scene_module.scene_cap_tessellation = kept
+    return _scaled_frames(shot, surface, frames, count, geometry, spp, tess)
 
 
-def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int) -> tuple[float, float]:
+def _caps_plan(tess) -> dict | None:
+    """A caps geometry plan forcing `tess` (a lever measured here); None: planned from the frame."""
+    if tess is None:
+        return None
+    return {"tessellation": {"rings": tess.rings, "segments": tess.segments, "smooth": tess.smooth}}
+
+
+def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int, tess=None) -> tuple[float, float]:
     import mitsuba as mi
 
     from ..render.scene import scene_dict
@@ -92,7 +91,7 @@ def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int) -
 
     start = time.perf_counter()
     shot = shot.with_overrides("render", droplet_geometry=geometry)
-    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count))
+    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count, geometry_plan=_caps_plan(tess)))
     updater = FrameUpdater(shot, scene, count)
 
     def update(i: int) -> None:
@@ -113,17 +112,11 @@ def _scaled_scene(shot, surface, frames, count: int, geometry: str = "caps", tes
     render); `tess`: force the caps' tessellation (else chosen by the drops' on-screen size)."""
     import mitsuba as mi
 
-    from ..render import scene as scene_module
+    from ..render.scene import scene_dict
     from ..render.update import FrameUpdater
 
     shot = shot.with_overrides("render", droplet_geometry=geometry)
-    kept = scene_module.scene_cap_tessellation
-    if tess is not None:
-        scene_module.scene_cap_tessellation = lambda shot, first: tess
-    try:
-        scene = mi.load_dict(scene_module.scene_dict(shot, surface, frames[0], count))
-    finally:
-        scene_module.scene_cap_tessellation = kept
+    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count, geometry_plan=_caps_plan(tess)))
     updater = FrameUpdater(shot, scene, count)
     counter = iter(range(10**9))
 
@@ -184,7 +177,7 @@ def bench_window(
     per frame (update + render), interleaved medians."""
     import mitsuba as mi
 
-    from ..render.scene import drop_pixels, scene_cap_tessellation
+    from ..render.geometries.caps import drop_pixels, scene_cap_tessellation
     from ..render.variants import choose_variant
     from ..sim.surface import build_surface
     from ..testing.checkout import scenes_dir
@@ -305,7 +298,7 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
 
 def caps_levers():
     """The caps' tessellation levers measured by `bench_caps_scaling`: (label, tessellation)."""
-    from ..render.scene import CAP_TESSELLATION, CapTessellation
+    from ..render.geometries.caps import CAP_TESSELLATION, CapTessellation
 
     r, k = CAP_TESSELLATION.rings, CAP_TESSELLATION.segments
     return (
@@ -319,7 +312,7 @@ def caps_levers():
 def bench_caps_scaling(shot_path: Path | None = None, resolution=RESOLUTION) -> None:
     """Issue 9: caps (cap only, closed by its base) against the full low-poly sphere mesh and the
     analytic spheres, per lever: seconds per frame for 10 .. 10000 drops at constant coverage."""
-    from ..render.scene import MESH_RINGS, MESH_SEGMENTS
+    from ..render.geometries.mesh import MESH_RINGS, MESH_SEGMENTS
     from ..render.variants import choose_variant
     from ..sim.surface import build_surface
     from ..testing.checkout import scenes_dir

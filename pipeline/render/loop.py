@@ -13,6 +13,10 @@ sheet) then run on the frames on disk.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -29,6 +33,7 @@ from ..io.images import read_exr_header, write_exr
 from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
 from .channels import GUIDES, aov_list, aov_slices, tensor_channels
 from .outputs import FrameContext, enabled_outputs, finishers
+from .plan import RenderPlan, render_plan
 
 if TYPE_CHECKING:
     from .frame import FrameData
@@ -51,22 +56,41 @@ class FrameKeys:
     simulation: str
     """The simulation's settings hash (sim/manifest.json)."""
     render: str
-    """Hash of the simulation key and every render, camera and light setting."""
+    """Hash of the simulation key, every render, camera and light setting and the render plan."""
 
 
-def frame_keys(shot: Shot, sim: ShotPaths) -> FrameKeys:
+def frame_keys(shot: Shot, sim: ShotPaths, plan: RenderPlan) -> FrameKeys:
+    """The keys of a frame: the simulation's, and the render settings' with the render plan's."""
     manifest = read_manifest(sim) or {}
     simulation = str(manifest.get("simulation_key", ""))
-    return FrameKeys(simulation=simulation, render=shot.render_key(simulation))
+    render = hashlib.sha256(f"{shot.render_key(simulation)}:{plan.digest()}".encode()).hexdigest()[:16]
+    return FrameKeys(simulation=simulation, render=render)
 
 
 def frame_is_current(path: Path, keys: FrameKeys) -> bool:
     """The frame exists, its header opens and says it was made from these keys."""
+    if not path.is_file():  # not rendered yet: OpenEXR would print an error for it
+        return False
     try:
-        header = read_exr_header(path)
-    except Exception:  # missing, truncated or foreign: render it again
+        with _quiet_stderr():  # a damaged frame is rendered again, not an error to show
+            header = read_exr_header(path)
+    except Exception:  # truncated or foreign: render it again
         return False
     return header.get("renderKey") == keys.render and header.get("simulationKey") == keys.simulation
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence what C libraries (OpenEXR's core) print on file descriptor 2 for the block."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def frame_attributes(
@@ -170,7 +194,8 @@ class ShotRenderer:
     """One loaded scene for a shot; `render_frame(f)` updates it to frame f and renders."""
 
     def __init__(
-        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: SurfaceMaps | None = None
+        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: SurfaceMaps | None = None,
+        plan: RenderPlan | None = None,
     ):
         import mitsuba as mi
 
@@ -185,11 +210,15 @@ class ShotRenderer:
         self.variant = variant
         self.surface = surface if surface is not None else read_surface_maps(sim)
         self._frame_data = frame_data
-        # The pool holds the most droplets any frame of this batch shows, so the scene's shape
-        # (and with it the compiled kernels) stays the same for the whole batch.
-        self.pool_size = max((int(read_droplets(sim.droplets(f))["alive"].sum()) for f in frames), default=0)
+        # The shot's plan (pool size, tessellation) from the whole simulation: the scene's shape
+        # is the same for every frame and every batch, so a frame renders the same bytes
+        # whichever frames were rendered before it in the process.
+        self.plan = render_plan(shot, sim) if plan is None else plan
+        self.pool_size = self.plan.pool_size
         first = self.frame_data(frames[0])
-        self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
+        self.scene = mi.load_dict(
+            scene_dict(shot, self.surface, first, self.pool_size, geometry_plan=self.plan.geometry_plan)
+        )
         # Denoising needs albedo and normal guides. Without render.aovs they come from a pass of
         # their own (`denoise_guides`): wrapping the beauty's integrator in `aov` measured 4x slower
         # (640x360, 32 spp: 8.9 s against 2.1 s plain + 1.0 s for an aov-only pass at 32 spp).
@@ -311,7 +340,8 @@ def render_shot(
     sheet) on them; returns what was done. `renderer`: an already built scene to reuse (bench)."""
     result = RenderResult(variant=variant)
     sim = sim if sim is not None else paths
-    keys = frame_keys(shot, sim)
+    plan = renderer.plan if renderer is not None else render_plan(shot, sim)
+    keys = frame_keys(shot, sim, plan)
     todo = frames_to_render(shot, paths, frames, keys, overwrite, result)
     _remove_stale_partials(paths)
     outputs = enabled_outputs(shot)
@@ -322,7 +352,7 @@ def render_shot(
         progress(0, len(todo))
     if todo:
         if renderer is None:
-            renderer = ShotRenderer(shot, sim, todo, variant)
+            renderer = ShotRenderer(shot, sim, todo, variant, plan=plan)
         _render_frames(shot, paths, todo, renderer, outputs, keys, result, progress)
     wanted = (*finish, *(PREVIEW_FINISHERS if preview else ()))
     for finisher in finishers(wanted):
@@ -349,7 +379,7 @@ def _render_frames(
             image = renderer.render_frame(frame, spp=spp, seed=frame)
             ctx = FrameContext(
                 shot=shot, frame=frame, seed=frame, spp=spp, renderer=renderer, image=image,
-                frame_data=renderer.current, neighbour=renderer.frame_data, plan=getattr(renderer, "plan", None),
+                frame_data=renderer.current, neighbour=renderer.frame_data, plan=renderer.plan,
             )
             channels: dict[str, np.ndarray] = {}
             header = frame_attributes(shot, frame, spp, frame, renderer.variant, keys)

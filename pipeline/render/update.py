@@ -1,32 +1,21 @@
 """Per-frame in-place updates of one loaded scene (platform.md: never reload per frame).
 
-`FrameUpdater` moves the droplet pool (sphere transforms, or the merged mesh's vertex positions,
-and the caps mesh's normals)
-and swaps the trail-driven roughness and base-colour data through `mi.traverse` /
-`params.update()`: data, not code, so nothing recompiles after frame 1.
+`FrameUpdater` moves the drop pool (through the shot's geometry, `geometries`) and swaps the
+trail-driven roughness, base-colour and coat data through `mi.traverse` / `params.update()`:
+data, not code, so nothing recompiles after frame 1.
 """
 
 from __future__ import annotations
+
+import time
 
 import mitsuba as mi
 
 from ..config import Shot
 from .frame import FrameData
-from .scene import (
-    DROPS_MESH_ID,
-    PARK_RADIUS,
-    SURFACE_ID,
-    caps_positions,
-    drop_key,
-    droplet_geometry,
-    mesh_cap_tessellation,
-    mesh_positions,
-    park_centre,
-    scalar_transform,
-    set_buffer,
-    sphere_matrix,
-    to_mitsuba_rows,
-)
+from .geometries import geometry_for
+from .plugins import to_mitsuba_rows
+from .scene import SURFACE_ID
 
 ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
 BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
@@ -34,54 +23,35 @@ COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; on
 
 
 class FrameUpdater:
-    """Moves the pool spheres and swaps the trail maps of a loaded scene, in place."""
+    """Moves the pool's drops and swaps the trail maps of a loaded scene, in place."""
 
     def __init__(self, shot: Shot, scene: mi.Scene, pool_size: int):
         self.shot = shot
         self.params = mi.traverse(scene)
         self.pool_size = pool_size
-        self.geometry = droplet_geometry(shot, pool_size)
-        self._park_centre = park_centre(shot)
-        self._parked = sphere_matrix(self._park_centre, PARK_RADIUS)
-        self._placed = pool_size  # force every sphere to be written on the first update
-        merged = self.geometry in ("mesh", "caps")
-        drops = f"{DROPS_MESH_ID}.vertex_positions" if merged else f"{drop_key(0)}.to_world"
+        self.geometry = geometry_for(shot)
         self.coat = shot.trail.wet_coat > 0
         coat = (COAT_KEY,) if self.coat else ()
         # A pane (thin glass) has no roughness, base colour or coat: those keys are skipped there.
         surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat)
         self.surface_keys = {k for k in surface_keys if k in self.params}
         required = surface_keys if shot.surface.material == "opaque" else ()
-        for key in (*required, *((drops,) if pool_size else ())):
+        for key in required:
             if key not in self.params:
                 raise KeyError(f"scene has no parameter {key!r}")
-        # The caps pool's tessellation (chosen by drop size when the scene was built), read back.
-        self.tess = mesh_cap_tessellation(self.params, pool_size) if self.geometry == "caps" and pool_size else None
+        self._move_pool = self.geometry.updater(shot, self.params, pool_size)
+        self.seconds = {"update pool": 0.0, "upload maps": 0.0}
+        """Time spent in each step so far (`droplets bench render` prints them)."""
 
     def update(self, frame: FrameData) -> None:
         n = len(frame.radii)
         if n > self.pool_size:
-            raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} spheres")
+            raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} drops")
+        start = time.perf_counter()
         p = self.params
-        if self.geometry == "caps":
-            if self.pool_size:
-                # Positions and normals are data: the BVH is rebuilt, no kernel recompiles.
-                positions, normals = caps_positions(self.shot, frame, self.pool_size, self.tess)
-                set_buffer(p, f"{DROPS_MESH_ID}.vertex_positions", positions)
-                if len(normals):
-                    set_buffer(p, f"{DROPS_MESH_ID}.vertex_normals", normals)
-        elif self.geometry == "mesh" and self.pool_size:
-            # Moving vertices is data, not code: the BVH is rebuilt, no kernel recompiles.
-            p[f"{DROPS_MESH_ID}.vertex_positions"] = mi.Float(
-                mesh_positions(frame, self.pool_size, self._park_centre)
-            )
-        else:
-            for i in range(n):
-                p[f"{drop_key(i)}.to_world"] = scalar_transform(sphere_matrix(frame.centres[i], frame.radii[i]))
-            # Only spheres that were placed last frame need parking again.
-            for i in range(n, max(self._placed, n)):
-                p[f"{drop_key(i)}.to_world"] = scalar_transform(self._parked)
-        self._placed = n
+        self._move_pool(frame)
+        p.update()  # the pool's buffers (and the BVH over them) apart from the maps, so each is timed
+        maps = time.perf_counter()
         if ROUGHNESS_KEY in self.surface_keys:
             p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
         if BASE_COLOR_KEY in self.surface_keys:
@@ -89,3 +59,6 @@ class FrameUpdater:
         if COAT_KEY in self.surface_keys and frame.coat is not None:
             p[COAT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.coat))
         p.update()
+        end = time.perf_counter()
+        self.seconds["update pool"] += maps - start
+        self.seconds["upload maps"] += end - maps

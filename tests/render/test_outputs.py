@@ -120,3 +120,20 @@ def test_finishers_run_after_those_they_read():
     assert [f.name for f in outputs.finishers(["contact_sheet"])] == ["previews", "contact_sheet"]
     with pytest.raises(KeyError, match="movie"):
         outputs.finishers(["movie"])
+
+
+def test_a_clean_render_prints_nothing_on_stderr_but_its_bar(tmp_path, capfd, render_variant):
+    """No OpenEXR 'Unable to open file' for frames not on disk yet, nor for a damaged one."""
+    shot = shot_file(tmp_path)
+    out = tmp_path / "o"
+    assert main(["simulate", str(shot), "--out", str(out)]) == 0
+    capfd.readouterr()
+    assert main(["render", str(shot), "--out", str(out), "--frames", "1-2", *SMALL]) == 0
+    err = capfd.readouterr().err
+    assert "EXR_ERR" not in err and "Unable to open" not in err, err
+    damaged = out / "frames" / "tiny.0002.exr"
+    damaged.write_bytes(damaged.read_bytes()[:300])
+    assert main(["render", str(shot), "--out", str(out), "--frames", "1-3", *SMALL]) == 0
+    err = capfd.readouterr().err
+    assert "EXR_ERR" not in err and "Unable to open" not in err, err
+    assert OpenEXR.File(str(damaged), header_only=True).header()["frame"] == 2  # rendered again

@@ -37,7 +37,7 @@ def _render(scene, seed: int = 1) -> np.ndarray:
 
 def _drop_pixels(scene) -> tuple[float, float, float]:
     """(column, row, contact radius) of the case's one drop in pixels (default camera, centred)."""
-    from pipeline.render.scene import camera_placement
+    from pipeline.render.camera import camera_placement
 
     shot = scene.shot
     place = camera_placement(shot)
@@ -146,8 +146,10 @@ def test_pane_keys_are_render_settings_not_simulation():
 
 
 def test_pane_scene_has_glass_and_a_backplate_behind_it(render_variant, pane_case):
+    from pipeline.render.camera import camera_placement
     from pipeline.render.frame import frame_data
-    from pipeline.render.scene import BACKGROUND_ID, SURFACE_ID, camera_placement, scene_dict
+    from pipeline.render.pane import BACKGROUND_ID
+    from pipeline.render.scene import SURFACE_ID, scene_dict
 
     s = pane_case
     first = frame_data(s.shot, s.surface, s.droplets, s.wetness)

@@ -61,7 +61,9 @@ def transform_point(matrix, p) -> np.ndarray:
 
 def test_scene_dict_plugins_sizes_and_transforms(render_variant):
     from pipeline.geometry import centre_depth, sphere_radius
-    from pipeline.render.scene import PARK_RADIUS, drop_key, scene_dict
+    from pipeline.render.geometries.base import PARK_RADIUS
+    from pipeline.render.geometries.spheres import drop_key
+    from pipeline.render.scene import scene_dict
 
     shot = small_shot(droplets={"contact_angle": 60.0}, render={"droplet_geometry": "spheres"})
     surface = build_surface(shot.surface)
@@ -110,7 +112,8 @@ def test_scene_dict_plugins_sizes_and_transforms(render_variant):
 
 
 def test_default_camera_frames_the_surface_and_thin_lens_when_asked(render_variant):
-    from pipeline.render.scene import camera_placement, scene_dict
+    from pipeline.render.camera import camera_placement
+    from pipeline.render.scene import scene_dict
 
     for tilt in (90.0, 45.0, 0.0):
         shot = small_shot(surface={"tilt": tilt, "size": [0.4, 0.3]})
@@ -369,14 +372,10 @@ def test_the_trail_is_glossier(render_variant):
 def test_merged_mesh_pool_places_droplets_like_the_spheres(render_variant):
     import mitsuba as mi
 
-    from pipeline.render.scene import (
-        DROPS_MESH_ID,
-        PARK_RADIUS,
-        droplet_geometry,
-        park_centre,
-        scene_dict,
-        unit_sphere,
-    )
+    from pipeline.render.geometries import geometry_for
+    from pipeline.render.geometries.base import DROPS_MESH_ID, PARK_RADIUS, park_centre
+    from pipeline.render.geometries.mesh import unit_sphere
+    from pipeline.render.scene import scene_dict
 
     shot = small_shot(render={"droplet_geometry": "mesh"})
     surface = build_surface(shot.surface)
@@ -392,7 +391,7 @@ def test_merged_mesh_pool_places_droplets_like_the_spheres(render_variant):
     np.testing.assert_allclose(np.linalg.norm(verts[2] - park_centre(shot), axis=-1), PARK_RADIUS, rtol=1e-3)
     # auto: the caps (shaped by the simulation's state, tests/render/test_shapes.py) at any size.
     auto = small_shot()
-    assert droplet_geometry(auto, 40) == "caps" and droplet_geometry(auto, 1000) == "caps"
+    assert geometry_for(auto).name == "caps"
 
     # Both pools render the same droplet alike (the mesh's facets are sub-pixel here) ...
     assert pool_mismatch("mesh", 1.0) < 0.35  # flat facets: ~0.24 here

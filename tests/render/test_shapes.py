@@ -47,7 +47,7 @@ def frame_of(shot: Shot, droplets: dict[str, np.ndarray]):
 
 def cap_vertices(shot: Shot, droplets: dict[str, np.ndarray], pool: int | None = None) -> np.ndarray:
     """(pool, V, 3) float64 world vertex positions of the caps pool for this frame."""
-    from pipeline.render.scene import caps_positions
+    from pipeline.render.geometries.caps import caps_positions
 
     frame = frame_of(shot, droplets)
     pool = len(frame.radii) if pool is None else pool
@@ -70,7 +70,7 @@ ACROSS = [1.0, 0.0, 0.0]
 
 @pytest.mark.parametrize("elongation", [1.0, 1.5, 2.0])
 def test_mesh_volume_is_the_caps_volume(elongation):
-    from pipeline.render.scene import cap_template
+    from pipeline.render.geometries.caps import cap_template
 
     shot = small_shot(droplets={"contact_angle": 60.0})
     drops = table(shot, [[0.5, 0.5]], [0.004], [elongation], [DOWN])
@@ -123,7 +123,7 @@ def test_without_shape_fields_a_drop_is_round():
     assert r.min() == pytest.approx(0.003, rel=0.02) and r.max() == pytest.approx(0.003, rel=0.02)
     # A FrameData of spheres alone (centres, radii) draws the same round cap.
     from pipeline.render.frame import FrameData
-    from pipeline.render.scene import caps_positions
+    from pipeline.render.geometries.caps import caps_positions
 
     spheres = FrameData(frame.centres, frame.radii, frame.roughness, frame.base_color)
     np.testing.assert_allclose(caps_positions(shot, spheres, 1)[0].reshape(-1, 3), verts, atol=1e-7)
@@ -201,7 +201,7 @@ def test_an_index_matched_cap_leaves_its_footprint_unchanged(render_variant):
 
 
 def test_caps_tessellation_follows_the_drops_size_on_screen():
-    from pipeline.render.scene import CAP_CLOSE_UP, CAP_LEVELS, CAP_TESSELLATION, cap_tessellation
+    from pipeline.render.geometries.caps import CAP_CLOSE_UP, CAP_LEVELS, CAP_TESSELLATION, cap_tessellation
 
     sizes = [0.2, 2.0, 5.0, 10.0, 20.0, 60.0, 116.0, 200.0, 2000.0]
     levels = [cap_tessellation(px) for px in sizes]
@@ -217,7 +217,7 @@ def test_caps_tessellation_follows_the_drops_size_on_screen():
 
 
 def test_small_drops_on_screen_get_the_low_tessellation():
-    from pipeline.render.scene import CAP_TESSELLATION, cap_tessellation, drop_pixels, scene_cap_tessellation
+    from pipeline.render.geometries.caps import CAP_TESSELLATION, cap_tessellation, drop_pixels, scene_cap_tessellation
 
     shot = small_shot(droplets={"contact_angle": 60.0})
     small = frame_of(shot, table(shot, [[0.3, 0.3], [0.6, 0.6]], [0.0005, 0.0006]))
@@ -232,7 +232,7 @@ def test_small_drops_on_screen_get_the_low_tessellation():
 @pytest.mark.parametrize("rings,segments", [(2, 6), (3, 8)])
 @pytest.mark.parametrize("elongation", [1.0, 2.0])
 def test_low_tessellation_caps_keep_their_volume(rings, segments, elongation):
-    from pipeline.render.scene import CapTessellation, cap_template, caps_positions
+    from pipeline.render.geometries.caps import CapTessellation, cap_template, caps_positions
 
     tess = CapTessellation(rings, segments, True)
     shot = small_shot(droplets={"contact_angle": 35.0})
@@ -247,7 +247,7 @@ def test_low_tessellation_caps_keep_their_volume(rings, segments, elongation):
 def test_the_updater_reads_the_pools_tessellation_back(render_variant):
     import mitsuba as mi
 
-    from pipeline.render.scene import CapTessellation, caps_mesh, mesh_cap_tessellation
+    from pipeline.render.geometries.caps import CapTessellation, caps_mesh, mesh_cap_tessellation
 
     shot = small_shot()
     for tess in (CapTessellation(2, 6, True), CapTessellation(8, 24, False), CapTessellation(16, 48, True)):

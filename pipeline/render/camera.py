@@ -1,0 +1,87 @@
+"""The camera (model.md 7): where it stands by default (on the surface normal, framing the
+surface) and the Mitsuba sensor (perspective, or thin lens for depth of field; box-filtered film)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..config import Shot
+from ..geometry import surface_frame
+from .plugins import scalar_transform, vec
+
+# Default-camera margin around the surface, as a fraction of its size.
+FRAME_MARGIN = 1.06
+
+
+def look_at_matrix(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    """Mitsuba's look_at as a matrix (local +z towards the target), numpy so tests need no variant."""
+    direction = target - origin
+    direction /= np.linalg.norm(direction)
+    left = np.cross(up, direction)
+    if np.linalg.norm(left) < 1e-9:
+        raise ValueError("camera up vector is parallel to the viewing direction")
+    left /= np.linalg.norm(left)
+    new_up = np.cross(direction, left)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2], m[:3, 3] = left, new_up, direction, origin
+    return m
+
+
+@dataclass(frozen=True)
+class CameraPlacement:
+    origin: np.ndarray
+    target: np.ndarray
+    up: np.ndarray
+
+
+def camera_placement(shot: Shot) -> CameraPlacement:
+    """The shot's camera, or by default one on the surface normal that frames the surface
+    (`framing`: all of it, or cropped to fill the frame)."""
+    cam = shot.camera
+    _, v_axis, normal = (vec(a) for a in surface_frame(shot.surface.tilt))
+    target = vec(cam.target) if cam.target is not None else np.zeros(3)
+    # Image up defaults to up the slope, which is world +z on a wall and still defined on a floor.
+    up = vec(cam.up) if cam.up is not None else v_axis
+    if cam.position is not None:
+        return CameraPlacement(vec(cam.position), target, up)
+    width_px, height_px = shot.render.resolution
+    tan_x = math.tan(math.radians(cam.fov) / 2)
+    tan_y = tan_x * height_px / width_px
+    w, h = shot.surface.size
+    if cam.framing == "fill":  # the tighter side fills the frame, a little inside the edges
+        distance = min(w / 2 / tan_x, h / 2 / tan_y) / FRAME_MARGIN
+    else:
+        distance = FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
+    return CameraPlacement(target + distance * normal, target, up)
+
+
+def sensor_dict(shot: Shot) -> dict[str, Any]:
+    cam = shot.camera
+    place = camera_placement(shot)
+    width, height = shot.render.resolution
+    sensor: dict[str, Any] = {
+        "type": "perspective",
+        "fov": cam.fov,
+        "fov_axis": "x",
+        "to_world": scalar_transform(look_at_matrix(place.origin, place.target, place.up)),
+        "near_clip": 1e-3,
+        "far_clip": 1e3,
+        "film": {
+            "type": "hdrfilm",
+            "width": width,
+            "height": height,
+            "pixel_format": "rgba",
+            # Box, not gaussian: each pixel averages only its own samples, which drjit adds in
+            # one thread in a fixed order, so frames are byte-identical run to run (a gaussian
+            # spreads samples into neighbours that other threads add to; see loop.LLVM_BLOCK_LANES).
+            "rfilter": {"type": "box"},
+        },
+        "sampler": {"type": "independent", "sample_count": shot.render.spp},
+    }
+    if cam.aperture is not None:
+        sensor.update(type="thinlens", aperture_radius=cam.aperture, focus_distance=cam.focus_distance)
+    return sensor

@@ -1,0 +1,80 @@
+"""What every drop geometry shares (model.md 5): the interface a geometry module implements, the
+pool's parking place behind the surface, and mesh-buffer helpers.
+
+A pool holds a fixed number of drops (the render plan's `pool_size`, the most any frame of the
+shot shows) so drops can come and go without changing the scene's shape: unused ones are parked,
+shrunk, behind the opaque surface, and nothing recompiles after the first frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from ...config import Shot
+from ...geometry import surface_frame
+from ..frame import FrameData
+
+# The merged-mesh pools' shape id (caps, mesh).
+DROPS_MESH_ID = "drops"
+# Parked (unused) pool drops: this radius (metres) this far behind the surface centre. The
+# opaque surface hides them from the camera and they are too small to shadow anything.
+PARK_RADIUS = 1e-5
+PARK_DEPTH = 0.01
+
+
+@dataclass(frozen=True)
+class DropSizes:
+    """Every drop of every frame of a shot, pooled (what a geometry plans its pool from)."""
+
+    contact_radii: np.ndarray
+    """(n,) contact radius a, metres."""
+    feet: np.ndarray
+    """(n, 3) footprint centres, world metres."""
+    elongation: np.ndarray
+    """(n,) footprint length over width, >= 1."""
+
+
+class Geometry:
+    """One drop geometry, registered by name (`geometries.GEOMETRIES`)."""
+
+    name: ClassVar[str]
+
+    def plan(self, shot: Shot, drops: DropSizes) -> dict[str, Any]:
+        """JSON-able choices made once for the whole shot (the render plan's `geometry` part)."""
+        return {}
+
+    def shapes(
+        self, shot: Shot, first: FrameData, pool_size: int, plan: dict[str, Any] | None, water: dict[str, Any]
+    ) -> dict[str, Any]:
+        """Scene-dict entries of a pool of `pool_size` drops with `first`'s drops placed and the
+        rest parked; `plan` None: planned from `first` alone; `water`: the drops' BSDF dict."""
+        raise NotImplementedError
+
+    def updater(self, shot: Shot, params: Any, pool_size: int) -> Callable[[FrameData], None]:
+        """An in-place update of the loaded pool (`params`: mi.traverse of the scene) to a frame;
+        only data changes (transforms, vertex buffers), so no kernel recompiles."""
+        raise NotImplementedError
+
+
+def park_centre(shot: Shot) -> np.ndarray:
+    return -PARK_DEPTH * np.asarray(surface_frame(shot.surface.tilt)[2], dtype=np.float64)
+
+
+def set_buffer(params, key: str, array: np.ndarray) -> None:
+    """A mesh buffer from numpy in its own type (mi.Float is a Python float in scalar variants)."""
+    params[key] = type(params[key])(array)
+
+
+def dr_width(array) -> int:
+    import drjit as dr
+
+    return int(dr.width(array))
+
+
+def require(params, key: str) -> None:
+    if key not in params:
+        raise KeyError(f"scene has no parameter {key!r}")

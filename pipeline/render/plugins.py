@@ -1,0 +1,37 @@
+"""Small builders of Mitsuba plugin values the scene modules share: transforms, bitmap textures
+in our row convention (model.md 2: row 0 of our maps is v = 1)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import mitsuba as mi
+import numpy as np
+
+# Refractive index of air (the drops' and the pane's outside).
+AIR_IOR = 1.000277
+
+
+def vec(a: Any) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64)
+
+
+def to_mitsuba_rows(image: np.ndarray) -> np.ndarray:
+    """Our maps keep v = 1 in row 0; Mitsuba's bitmap reads row 0 at v = 0: flip the rows."""
+    data = image if image.ndim == 3 else image[..., None]
+    return np.ascontiguousarray(data[::-1], dtype=np.float32)
+
+
+def scalar_transform(m: np.ndarray) -> mi.ScalarTransform4f:
+    return mi.ScalarTransform4f(m.tolist())
+
+
+def bitmap(data: np.ndarray, raw: bool) -> dict[str, Any]:
+    return {
+        "type": "bitmap",
+        "data": mi.TensorXf(to_mitsuba_rows(data)),
+        "raw": raw,
+        "filter_type": "bilinear",
+        # Clamp like the simulation's sampler: edge texels extend, nothing wraps.
+        "wrap_mode": "clamp",
+    }
