@@ -2,7 +2,8 @@
 
 1. Seconds per frame of the pipeline (read the simulation frame, update the scene in place,
    render, write the EXR) against a bare loop of `mi.render` on the already-built scene: the
-   pipeline's overhead (target <= 1.05).
+   pipeline's overhead (targets: <= 1.5 at 4 spp, <= 1.10 at 64 spp), with the seconds per frame
+   of each step beside it (`BENCH_RENDER_PARTS=overhead` stops after this table).
 2. The same frames with the scene rebuilt by `mi.load_dict` every frame (target: the pipeline at
    least 2x faster).
 3. Seconds per frame for 10 .. 10000 droplets at a fixed spp, as pool spheres and as one merged
@@ -28,6 +29,8 @@ from ..io.simframes import ShotPaths
 RESOLUTION = (320, 180)
 SPP = 16
 SPP_LEVELS = (4, 64)  # a preview and the shots' production sample count
+# pipeline/bare per spp level (issue 13): the fixed per-frame cost weighs most at low spp.
+PIPELINE_TARGET = {4: 1.5, 64: 1.10}
 FRAMES = 6
 DROPLET_COUNTS = tuple(
     int(c) for c in __import__("os").environ.get("BENCH_COUNTS", "10,100,1000,10000").split(",")
@@ -201,8 +204,17 @@ def bench_window(
     return with_drops, without
 
 
-def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, float, int]:
-    """Seconds per frame of (pipeline, bare mi.render, rebuild every frame) and the pool size."""
+STEPS = ("read frame", "update pool", "upload maps", "render", "write")
+
+
+def _step_seconds(renderer) -> dict[str, float]:
+    """The renderer's summed seconds per step so far (ShotRenderer.seconds and its updater's)."""
+    return {**renderer.seconds, **renderer.updater.seconds}
+
+
+def _loops(shot, variant: str, spp: int, frames: int):
+    """Seconds per frame of (pipeline, bare mi.render, rebuild every frame), the pool size, the
+    memory growth per frame (pipeline, rebuild) and the pipeline's seconds per frame per step."""
     import mitsuba as mi
 
     from ..render.loop import ShotRenderer, render_shot
@@ -233,6 +245,8 @@ def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, flo
         # Interleaved, twice, so drift in the machine's load affects all three alike.
         t_pipe = t_bare = t_reload = 0.0
         grow_pipe = grow_reload = 0.0
+        pipeline_batch()  # warm-up (the first batch compiles)
+        steps_before = _step_seconds(renderer)
         for _ in range(2):
             before = _rss_mb()
             t_pipe += _timed(pipeline_batch, 1) / frames / 2
@@ -241,7 +255,10 @@ def _loops(shot, variant: str, spp: int, frames: int) -> tuple[float, float, flo
             before = _rss_mb()
             t_reload += _timed(reload_frame, frames) / 2
             grow_reload += (_rss_mb() - before) / (frames + 1) / 2
-        return t_pipe, t_bare, t_reload, renderer.pool_size, grow_pipe, grow_reload
+        # The pipeline ran 2 x (warm-up + timed) batches after steps_before: 4 batches of `frames`.
+        after = _step_seconds(renderer)
+        steps = {k: (after[k] - steps_before[k]) / (4 * frames) for k in STEPS}
+        return t_pipe, t_bare, t_reload, renderer.pool_size, grow_pipe, grow_reload, steps
 
 
 def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: int = FRAMES) -> None:
@@ -257,20 +274,24 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
         f"{frames} frames per loop"
     )
     print(
-        "  spp   pipeline  bare render  rebuild/frame   pipeline/bare (<= 1.05)   rebuild/pipeline (>= 2)"
-        "   memory growth MB/frame (pipeline, rebuild)"
+        "  spp   pipeline  bare render  rebuild/frame   pipeline/bare (target)   rebuild/pipeline (>= 2)"
+        "   memory growth MB/frame (pipeline, rebuild)   s/frame per step: " + ", ".join(STEPS)
     )
     for spp in SPP_LEVELS:
         shot = base_shot.with_overrides("render", spp=spp)
-        t_pipe, t_bare, t_reload, pool, grow_pipe, grow_reload = _loops(shot, variant, spp, frames)
+        t_pipe, t_bare, t_reload, pool, grow_pipe, grow_reload, steps = _loops(shot, variant, spp, frames)
+        per_step = ", ".join(f"{steps[k]:.3f}" for k in STEPS)
         print(
             f"  {spp:3d}   {t_pipe:7.3f} s  {t_bare:8.3f} s  {t_reload:10.3f} s   "
-            f"{t_pipe / t_bare:14.3f}           {t_reload / t_pipe:12.2f}x"
-            f"              {grow_pipe:+.1f}, {grow_reload:+.1f}"
+            f"{t_pipe / t_bare:10.3f} (<= {PIPELINE_TARGET[spp]})      {t_reload / t_pipe:12.2f}x"
+            f"              {grow_pipe:+.1f}, {grow_reload:+.1f}                        {per_step}"
         )
     print(
-        f"  (pipeline = read sim frame + update {pool} pool spheres and the trail maps + render + write EXR)"
+        f"  (pipeline = read sim frame + update the pool of {pool} drops and the trail maps + render + write EXR;"
+        " read frame and write run on the I/O thread beside the render)"
     )
+    if os.environ.get("BENCH_RENDER_PARTS", "all") == "overhead":
+        return
 
     from ..sim.surface import build_surface
 

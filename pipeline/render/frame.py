@@ -9,6 +9,7 @@ wet_coat * W over the dry material, thinning as the trail dries.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,20 +49,40 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Bilinear resample of a (rows, cols) map to `shape`, texel centres aligned (same uv)."""
     if wetness.shape == shape:
         return wetness
-    rows, cols = shape
-    fy, fx = wetness.shape[0] / rows, wetness.shape[1] / cols
+    return resample_rows(wetness, shape, np.arange(shape[0]))
+
+
+def _source_rows(source: tuple[int, ...], shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | int:
+    """How `resample_to` reads rows: k for a block mean of k x k texels, else (r0, r1), the
+    source rows each output row interpolates between."""
+    rows = shape[0]
+    fy, fx = source[0] / rows, source[1] / shape[1]
     if fy == fx and fy.is_integer():  # the usual case (1024 -> 512): a block mean, 10x faster
-        k = int(fy)
-        total = np.zeros(shape, np.float32)
+        return int(fy)
+    y = np.clip((np.arange(rows) + 0.5) / rows * source[0] - 0.5, 0, source[0] - 1)
+    r0 = y.astype(np.int64)
+    return r0, np.minimum(r0 + 1, source[0] - 1)
+
+
+def resample_rows(
+    wetness: np.ndarray, shape: tuple[int, int], rows_out: np.ndarray, cols_out: slice = slice(None)
+) -> np.ndarray:
+    """Rows `rows_out` (and columns `cols_out`) of `resample_to(wetness, shape)`, computed alone:
+    the same arithmetic on the same texels, so the same bytes."""
+    rows, cols = shape
+    how = _source_rows(wetness.shape, shape)
+    if isinstance(how, int):
+        k = how
+        out_cols = np.arange(cols)[cols_out]
+        total = np.zeros((len(rows_out), len(out_cols)), np.float32)
         for dy in range(k):
             for dx in range(k):
-                total += wetness[dy::k, dx::k]
+                total += wetness[(rows_out * k + dy)[:, None], out_cols * k + dx]
         return total / (k * k)
-    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)
-    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)
-    r0 = fy.astype(np.int64)
+    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)[rows_out]
+    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)[cols_out]
+    r0, r1 = how[0][rows_out], how[1][rows_out]
     c0 = fx.astype(np.int64)
-    r1 = np.minimum(r0 + 1, wetness.shape[0] - 1)
     c1 = np.minimum(c0 + 1, wetness.shape[1] - 1)
     ty = (fy - r0)[:, None]
     tx = (fx - c0)[None, :]
@@ -70,10 +91,88 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return (top * (1 - ty) + bottom * ty).astype(np.float32)
 
 
+def _source_span(source: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): the source texels (along one axis) each output texel of `resample_to` reads."""
+    if source == size:
+        i = np.arange(size)
+        return i, i
+    f = source / size
+    if float(f).is_integer():
+        lo = np.arange(size) * int(f)
+        return lo, lo + int(f) - 1
+    y = np.clip((np.arange(size) + 0.5) / size * source - 0.5, 0, source - 1)
+    lo = y.astype(np.int64)
+    return lo, np.minimum(lo + 1, source - 1)
+
+
+def wet_base_color(albedo: np.ndarray, wet_on_albedo: np.ndarray, darkening: float) -> np.ndarray:
+    """The base colour darkened where wet (model.md 6): albedo (rows, cols, 3) x (1 - d W)."""
+    return albedo * (1.0 - darkening * wet_on_albedo)[..., None]
+
+
+# The wet base colour is recomputed in tiles of this many texels a side (where the wetness changed).
+BASE_TILE = 64
+
+
+class WetBaseCache:
+    """The wet base colour of frame after frame, recomputing only the tiles whose wetness changed
+    since the previous call (a trail grows by a few strokes a frame; the base colour map is the
+    largest per-frame cost outside `mi.render`). Byte for byte what `wet_base_color` of
+    `resample_to` gives, in any order of frames; thread-safe. Each result is a new array, kept
+    in Mitsuba's row order underneath (the result is a flipped view of it), so the upload needs
+    no copy (`plugins.to_mitsuba_rows` of it is the contiguous array itself)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._key: tuple | None = None
+        self._wetness: np.ndarray | None = None
+        self._flipped: np.ndarray | None = None
+
+    def __call__(self, albedo: np.ndarray, wetness: np.ndarray, darkening: float) -> np.ndarray:
+        shape = albedo.shape[:2]
+        key = (id(albedo), albedo.shape, wetness.shape, float(darkening))
+        with self._lock:
+            if self._key != key or self._wetness is None or self._flipped is None:
+                base = wet_base_color(albedo, resample_to(wetness, shape), darkening)
+                flipped = np.ascontiguousarray(base[::-1])
+            else:
+                flipped = self._flipped.copy()
+                base = flipped[::-1]
+                for rows, cols in _dirty_tiles(wetness != self._wetness, shape):
+                    wet = wetness[rows, cols] if wetness.shape == shape else resample_rows(
+                        wetness, shape, np.arange(rows.start, rows.stop), cols
+                    )
+                    base[rows, cols] = wet_base_color(albedo[rows, cols], wet, darkening)
+            self._key, self._wetness, self._flipped = key, wetness.copy(), flipped
+            return flipped[::-1]
+
+
+def _dirty_tiles(changed: np.ndarray, shape: tuple[int, int], tile: int = BASE_TILE) -> list[tuple[slice, slice]]:
+    """Tiles (row slice, column slice) of an output of `shape` resampled from a map the size of
+    `changed` that read a texel flagged in `changed`."""
+    ys, xs = np.nonzero(changed)
+    if len(ys) == 0:
+        return []
+    grid = np.zeros((-(-shape[0] // tile), -(-shape[1] // tile)), bool)
+    (rlo, rhi), (clo, chi) = _source_span(changed.shape[0], shape[0]), _source_span(changed.shape[1], shape[1])
+    # The output texels that read source texel i along an axis: lo <= i <= hi, a run of them.
+    first_r, last_r = np.searchsorted(rhi, ys, "left") // tile, (np.searchsorted(rlo, ys, "right") - 1) // tile
+    first_c, last_c = np.searchsorted(chi, xs, "left") // tile, (np.searchsorted(clo, xs, "right") - 1) // tile
+    for dr in range(int((last_r - first_r).max()) + 1):
+        for dc in range(int((last_c - first_c).max()) + 1):
+            grid[np.minimum(first_r + dr, last_r), np.minimum(first_c + dc, last_c)] = True
+    return [
+        (slice(r * tile, min((r + 1) * tile, shape[0])), slice(c * tile, min((c + 1) * tile, shape[1])))
+        for r, c in zip(*np.nonzero(grid))
+    ]
+
+
 def frame_data(
-    shot: Shot, surface: SurfaceMaps, droplets: dict[str, np.ndarray], wetness: np.ndarray
+    shot: Shot, surface: SurfaceMaps, droplets: dict[str, np.ndarray], wetness: np.ndarray,
+    base_cache: WetBaseCache | None = None,
 ) -> FrameData:
-    """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6)."""
+    """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6);
+    `base_cache`: reuse the base colour rows whose wetness did not change (a renderer's frames)."""
     alive = np.asarray(droplets["alive"], dtype=bool)
     a = np.asarray(droplets["radius"], dtype=np.float64)[alive]
     theta = shot.droplets.contact_angle
@@ -94,8 +193,11 @@ def frame_data(
         dry = resample_to(np.asarray(dry_map, np.float32), wetness.shape)
     rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
     coat = (shot.trail.wet_coat * np.clip(wetness, 0.0, 1.0)).astype(np.float32)
-    wet_on_albedo = resample_to(np.clip(wetness, 0, 1).astype(np.float32), surface.albedo.shape[:2])
-    base = surface.albedo * (1.0 - shot.trail.wet_darkening * wet_on_albedo)[..., None]
+    wet = np.clip(wetness, 0, 1).astype(np.float32)
+    if base_cache is None:
+        base = wet_base_color(surface.albedo, resample_to(wet, surface.albedo.shape[:2]), shot.trail.wet_darkening)
+    else:
+        base = base_cache(surface.albedo, wet, shot.trail.wet_darkening)
     return FrameData(
         centres=centres,
         radii=sphere_radius(a, theta),

@@ -199,7 +199,7 @@ class ShotRenderer:
     ):
         import mitsuba as mi
 
-        from .frame import frame_data
+        from .frame import WetBaseCache, frame_data
         from .scene import scene_dict
         from .update import FrameUpdater
 
@@ -210,6 +210,8 @@ class ShotRenderer:
         self.variant = variant
         self.surface = surface if surface is not None else read_surface_maps(sim)
         self._frame_data = frame_data
+        # Frame after frame only the base colour's tiles under new wetness are computed again.
+        self._base_cache = WetBaseCache()
         # The shot's plan (pool size, tessellation) from the whole simulation: the scene's shape
         # is the same for every frame and every batch, so a frame renders the same bytes
         # whichever frames were rendered before it in the process.
@@ -227,6 +229,10 @@ class ShotRenderer:
             self._guide_integrator = mi.load_dict({"type": "aov", "aovs": aov_list(GUIDES)})
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
         self._pending: tuple[int, Future] | None = None
+        # Seconds spent per step, summed over the frames (`droplets bench render` prints them):
+        # read frame (simulation files, FrameData, staging), render (mi.render passes); the
+        # updater adds update pool and upload maps, the loop write.
+        self.seconds = {"read frame": 0.0, "render": 0.0, "write": 0.0}
         # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
         self.pass_limit = MAX_PASS_SAMPLES
 
@@ -234,8 +240,8 @@ class ShotRenderer:
     """The FrameData the scene was last updated from."""
 
     def prefetch(self, frame: int, executor: Executor) -> None:
-        """Start reading `frame`'s simulation output on `executor`; `update(frame)` will use it."""
-        self._pending = (frame, executor.submit(self.frame_data, frame))
+        """Start reading and staging `frame` on `executor`; `update(frame)` will use it."""
+        self._pending = (frame, executor.submit(self._read, frame))
 
     def frame_data(self, frame: int) -> FrameData:
         return self._frame_data(
@@ -243,23 +249,44 @@ class ShotRenderer:
             self.surface,
             read_droplets(self.sim.droplets(frame)),
             read_trail(self.sim.trail(frame)),
+            base_cache=self._base_cache,
         )
+
+    def _read(self, frame: int):
+        start = time.perf_counter()
+        data = self.frame_data(frame)
+        staged = self.updater.stage(data)
+        self.seconds["read frame"] += time.perf_counter() - start
+        return data, staged
 
     def update(self, frame: int) -> None:
         pending, self._pending = self._pending, None
-        data = pending[1].result() if pending is not None and pending[0] == frame else self.frame_data(frame)
-        self.updater.update(data)
+        data, staged = pending[1].result() if pending is not None and pending[0] == frame else self._read(frame)
+        self.updater.apply(staged)
         self.current = data
 
-    def render_frame(self, frame: int, spp: int | None = None, seed: int | None = None) -> np.ndarray:
-        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs]).
+    def render_frame(
+        self, frame: int, spp: int | None = None, seed: int | None = None, then: tuple[int, Executor] | None = None
+    ) -> np.ndarray:
+        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs]);
+        `then` = (next frame, executor): read and stage the next frame there while this renders.
 
         JIT variants render in passes (`sample_passes`, seeds `pass_seed`), summed in float64 in
         pass order and weighted by each pass's spp, so a frame takes any spp and comes out
         byte-identical on every run and drjit thread count (see LLVM_BLOCK_LANES)."""
-        import drjit as dr
 
         self.update(frame)
+        if then is not None:
+            self.prefetch(*then)
+        start = time.perf_counter()
+        try:
+            return self._render_passes(frame, spp, seed)
+        finally:
+            self.seconds["render"] += time.perf_counter() - start
+
+    def _render_passes(self, frame: int, spp: int | None, seed: int | None) -> np.ndarray:
+        import drjit as dr
+
         spp = self.shot.render.spp if spp is None else spp
         seed = frame if seed is None else seed
         film = self.scene.sensors()[0].film()
@@ -376,7 +403,8 @@ def _render_frames(
         writing: Future | None = None
         for done, frame in enumerate(todo, start=1):
             start = time.perf_counter()
-            image = renderer.render_frame(frame, spp=spp, seed=frame)
+            upcoming = (todo[done], io) if done < len(todo) else None
+            image = renderer.render_frame(frame, spp=spp, seed=frame, then=upcoming)
             ctx = FrameContext(
                 shot=shot, frame=frame, seed=frame, spp=spp, renderer=renderer, image=image,
                 frame_data=renderer.current, neighbour=renderer.frame_data, plan=renderer.plan,
@@ -388,11 +416,9 @@ def _render_frames(
                 header.update(output.header(ctx))
             if ctx.denoise_seconds:
                 result.denoise_seconds.append(ctx.denoise_seconds)
-            if done < len(todo):
-                renderer.prefetch(todo[done], io)
             if writing is not None:
                 writing.result()  # one frame in flight at most; raises what the write raised
-            writing = io.submit(write_exr, paths.frame(shot.shot.name, frame), channels, header)
+            writing = io.submit(_write, renderer, paths.frame(shot.shot.name, frame), channels, header)
             result.rendered.append(frame)
             result.seconds.append(time.perf_counter() - start)
             if progress is not None and done < len(todo):
@@ -401,6 +427,12 @@ def _render_frames(
             writing.result()
         if progress is not None:
             progress(len(todo), len(todo))
+
+
+def _write(renderer: ShotRenderer, path: Path, channels: dict[str, np.ndarray], header: dict[str, Any]) -> None:
+    start = time.perf_counter()
+    write_exr(path, channels, header)
+    renderer.seconds["write"] += time.perf_counter() - start
 
 
 def _checked(output, shot: Shot, computed: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -2,14 +2,19 @@
 
 `FrameUpdater` moves the drop pool (through the shot's geometry, `geometries`) and swaps the
 trail-driven roughness, base-colour and coat data through `mi.traverse` / `params.update()`:
-data, not code, so nothing recompiles after frame 1.
+data, not code, so nothing recompiles after frame 1. An update is staged in numpy first
+(`stage`, which the renderer runs on its I/O thread while the previous frame renders), then
+applied to the scene (`apply`).
 """
 
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
+from typing import Any
 
 import mitsuba as mi
+import numpy as np
 
 from ..config import Shot
 from .frame import FrameData
@@ -20,6 +25,16 @@ from .scene import SURFACE_ID
 ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
 BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
 COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; only when trail.wet_coat > 0
+
+
+@dataclass(frozen=True)
+class Staged:
+    """One frame's update, computed and laid out in Mitsuba's row order, not yet applied."""
+
+    pool: Any
+    """What the geometry's `stage` returned."""
+    maps: dict[str, np.ndarray]
+    """Parameter key -> float32 data (rows flipped for Mitsuba, contiguous)."""
 
 
 class FrameUpdater:
@@ -39,26 +54,36 @@ class FrameUpdater:
         for key in required:
             if key not in self.params:
                 raise KeyError(f"scene has no parameter {key!r}")
-        self._move_pool = self.geometry.updater(shot, self.params, pool_size)
+        self._pool = self.geometry.updater(shot, self.params, pool_size)
         self.seconds = {"update pool": 0.0, "upload maps": 0.0}
-        """Time spent in each step so far (`droplets bench render` prints them)."""
+        """Time spent applying each part so far (`droplets bench render` prints them)."""
 
-    def update(self, frame: FrameData) -> None:
+    def stage(self, frame: FrameData) -> Staged:
+        """The frame's new pool data and maps, in numpy (safe on any thread)."""
         n = len(frame.radii)
         if n > self.pool_size:
             raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} drops")
+        maps = {}
+        if ROUGHNESS_KEY in self.surface_keys:
+            maps[ROUGHNESS_KEY] = to_mitsuba_rows(frame.roughness)
+        if BASE_COLOR_KEY in self.surface_keys:
+            maps[BASE_COLOR_KEY] = to_mitsuba_rows(frame.base_color)
+        if COAT_KEY in self.surface_keys and frame.coat is not None:
+            maps[COAT_KEY] = to_mitsuba_rows(frame.coat)
+        return Staged(self._pool.stage(frame), maps)
+
+    def apply(self, staged: Staged) -> None:
+        """Hand a staged frame to the loaded scene."""
         start = time.perf_counter()
         p = self.params
-        self._move_pool(frame)
+        self._pool.apply(staged.pool)
         p.update()  # the pool's buffers (and the BVH over them) apart from the maps, so each is timed
         maps = time.perf_counter()
-        if ROUGHNESS_KEY in self.surface_keys:
-            p[ROUGHNESS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.roughness))
-        if BASE_COLOR_KEY in self.surface_keys:
-            p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
-        if COAT_KEY in self.surface_keys and frame.coat is not None:
-            p[COAT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.coat))
+        for key, data in staged.maps.items():
+            p[key] = mi.TensorXf(data)
         p.update()
-        end = time.perf_counter()
         self.seconds["update pool"] += maps - start
-        self.seconds["upload maps"] += end - maps
+        self.seconds["upload maps"] += time.perf_counter() - maps
+
+    def update(self, frame: FrameData) -> None:
+        self.apply(self.stage(frame))

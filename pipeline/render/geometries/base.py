@@ -54,10 +54,20 @@ class Geometry:
         rest parked; `plan` None: planned from `first` alone; `water`: the drops' BSDF dict."""
         raise NotImplementedError
 
-    def updater(self, shot: Shot, params: Any, pool_size: int) -> Callable[[FrameData], None]:
-        """An in-place update of the loaded pool (`params`: mi.traverse of the scene) to a frame;
-        only data changes (transforms, vertex buffers), so no kernel recompiles."""
+    def updater(self, shot: Shot, params: Any, pool_size: int) -> PoolUpdater:
+        """The in-place update of the loaded pool (`params`: mi.traverse of the scene) frame by
+        frame; only data changes (transforms, vertex buffers), so no kernel recompiles."""
         raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class PoolUpdater:
+    """A pool's per-frame update in two steps: `stage` computes the new data in numpy (any
+    thread: the renderer runs it beside the previous frame's render), `apply` hands it to the
+    loaded scene (the render thread)."""
+
+    stage: Callable[[FrameData], Any]
+    apply: Callable[[Any], None]
 
 
 def park_centre(shot: Shot) -> np.ndarray:

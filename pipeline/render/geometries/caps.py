@@ -7,7 +7,6 @@ positions and normals (the BVH is rebuilt; nothing recompiles).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -19,7 +18,17 @@ from ...geometry import surface_frame
 from ..camera import camera_placement
 from ..frame import FrameData
 from ..plugins import vec
-from .base import DROPS_MESH_ID, PARK_RADIUS, DropSizes, Geometry, dr_width, park_centre, require, set_buffer
+from .base import (
+    DROPS_MESH_ID,
+    PARK_RADIUS,
+    DropSizes,
+    Geometry,
+    PoolUpdater,
+    dr_width,
+    park_centre,
+    require,
+    set_buffer,
+)
 
 # Each droplet is the part of its drop above the surface only (model.md 5): a spherical cap of
 # the shot's contact angle on a unit contact radius, in the drop's own frame (x along the heading,
@@ -323,18 +332,18 @@ class Caps(Geometry):
         params.update()
         return {DROPS_MESH_ID: mesh}
 
-    def updater(self, shot: Shot, params, pool_size: int) -> Callable[[FrameData], None]:
+    def updater(self, shot: Shot, params, pool_size: int) -> PoolUpdater:
         positions_key = f"{DROPS_MESH_ID}.vertex_positions"
         if not pool_size:
-            return lambda frame: None
+            return PoolUpdater(lambda frame: None, lambda staged: None)
         require(params, positions_key)
         # The tessellation the pool was built with, read back from its buffers.
         tess = mesh_cap_tessellation(params, pool_size)
 
-        def update(frame: FrameData) -> None:
-            positions, normals = caps_positions(shot, frame, pool_size, tess)
+        def apply(staged: tuple[np.ndarray, np.ndarray]) -> None:
+            positions, normals = staged
             set_buffer(params, positions_key, positions)
             if len(normals):
                 set_buffer(params, f"{DROPS_MESH_ID}.vertex_normals", normals)
 
-        return update
+        return PoolUpdater(lambda frame: caps_positions(shot, frame, pool_size, tess), apply)

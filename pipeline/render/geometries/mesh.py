@@ -3,7 +3,6 @@ vertex positions every frame (the BVH is rebuilt; nothing recompiles)."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import mitsuba as mi
@@ -11,7 +10,7 @@ import numpy as np
 
 from ...config import Shot
 from ..frame import FrameData
-from .base import DROPS_MESH_ID, PARK_RADIUS, Geometry, park_centre, require
+from .base import DROPS_MESH_ID, PARK_RADIUS, Geometry, PoolUpdater, park_centre, require
 
 # Low-poly sphere per droplet: rings x segments (144 triangles), flat-shaded. Smooth vertex
 # normals were tried: on a dielectric they disagree with the geometry, paths get trapped
@@ -71,14 +70,14 @@ class Mesh(Geometry):
         params.update()
         return {DROPS_MESH_ID: mesh}
 
-    def updater(self, shot: Shot, params, pool_size: int) -> Callable[[FrameData], None]:
+    def updater(self, shot: Shot, params, pool_size: int) -> PoolUpdater:
         key = f"{DROPS_MESH_ID}.vertex_positions"
-        if pool_size:
-            require(params, key)
+        if not pool_size:
+            return PoolUpdater(lambda frame: None, lambda staged: None)
+        require(params, key)
         parked = park_centre(shot)
 
-        def update(frame: FrameData) -> None:
-            if pool_size:
-                params[key] = mi.Float(mesh_positions(frame, pool_size, parked))
+        def apply(positions: np.ndarray) -> None:
+            params[key] = mi.Float(positions)
 
-        return update
+        return PoolUpdater(lambda frame: mesh_positions(frame, pool_size, parked), apply)

@@ -3,7 +3,6 @@ below the surface, round; one shape per pool drop, moved by its transform (opaqu
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -11,7 +10,7 @@ import numpy as np
 from ...config import Shot
 from ..frame import FrameData
 from ..plugins import scalar_transform
-from .base import PARK_RADIUS, Geometry, park_centre, require
+from .base import PARK_RADIUS, Geometry, PoolUpdater, park_centre, require
 
 DROP_PREFIX = "drop"
 
@@ -40,19 +39,22 @@ class Spheres(Geometry):
             }
         return out
 
-    def updater(self, shot: Shot, params, pool_size: int) -> Callable[[FrameData], None]:
+    def updater(self, shot: Shot, params, pool_size: int) -> PoolUpdater:
         if pool_size:
             require(params, f"{drop_key(0)}.to_world")
         parked = scalar_transform(sphere_matrix(park_centre(shot), PARK_RADIUS))
         placed = [pool_size]  # every sphere is written on the first update
 
-        def update(frame: FrameData) -> None:
-            n = len(frame.radii)
-            for i in range(n):
-                params[f"{drop_key(i)}.to_world"] = scalar_transform(sphere_matrix(frame.centres[i], frame.radii[i]))
+        def stage(frame: FrameData) -> list[np.ndarray]:
+            return [sphere_matrix(frame.centres[i], frame.radii[i]) for i in range(len(frame.radii))]
+
+        def apply(matrices: list[np.ndarray]) -> None:
+            n = len(matrices)
+            for i, m in enumerate(matrices):
+                params[f"{drop_key(i)}.to_world"] = scalar_transform(m)
             # Only spheres that were placed last frame need parking again.
             for i in range(n, max(placed[0], n)):
                 params[f"{drop_key(i)}.to_world"] = parked
             placed[0] = n
 
-        return update
+        return PoolUpdater(stage, apply)
