@@ -313,6 +313,9 @@ class RenderSection(_Section):
     """Path depth; light through a droplet and back needs at least 8."""
     aovs: bool = False
     """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
+    ray_depth: bool = False
+    """With aovs, also write the distance along each pixel's camera ray as `depth.T` (float32), beside
+    the planar depth Z (distance along the camera's view axis)."""
     denoise: bool = False
     """Denoise each frame with Intel Open Image Denoise (albedo and normal AOVs as guides); the
     noisy beauty stays in the EXR as the layer `noisy`."""

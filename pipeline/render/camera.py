@@ -17,6 +17,11 @@ from .plugins import scalar_transform, vec
 FRAME_MARGIN = 1.06
 
 
+# Mitsuba's perspective and thin-lens cameras start each ray on this plane (metres along the view
+# axis), so the `depth` AOV is the distance from there: outputs.aovs adds it back.
+NEAR_CLIP = 1e-3
+
+
 def look_at_matrix(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Mitsuba's look_at as a matrix (local +z towards the target), numpy so tests need no variant."""
     direction = target - origin
@@ -68,7 +73,7 @@ def sensor_dict(shot: Shot) -> dict[str, Any]:
         "fov": cam.fov,
         "fov_axis": "x",
         "to_world": scalar_transform(look_at_matrix(place.origin, place.target, place.up)),
-        "near_clip": 1e-3,
+        "near_clip": NEAR_CLIP,
         "far_clip": 1e3,
         "film": {
             "type": "hdrfilm",
@@ -85,3 +90,16 @@ def sensor_dict(shot: Shot) -> dict[str, Any]:
     if cam.aperture is not None:
         sensor.update(type="thinlens", aperture_radius=cam.aperture, focus_distance=cam.focus_distance)
     return sensor
+
+
+def pixel_view_cosines(shot: Shot) -> np.ndarray:
+    """(H, W) cosine between each pixel centre's camera ray and the view axis, for the sensor's
+    pinhole projection (field of view across x): planar depth = ray distance x this. A thin lens
+    keeps the same projection through its focus plane. The cosine at the pixel centre stands for
+    all of the pixel's samples: 1 / cos changes by about tan(fov / 2) x 2 tan(fov / 2) / W across
+    a pixel (4e-3 at the edge of a 64 px, 40 degree frame, 4e-4 at 640 px)."""
+    width, height = shot.render.resolution
+    tan_x = math.tan(math.radians(shot.camera.fov) / 2)
+    x = ((np.arange(width) + 0.5) * 2 / width - 1) * tan_x
+    y = (1 - (np.arange(height) + 0.5) * 2 / height) * tan_x * height / width
+    return 1.0 / np.sqrt(1.0 + x[None, :] ** 2 + y[:, None] ** 2)

@@ -1,7 +1,7 @@
-"""The render stage end to end (pipeline/render.py, the `render` and `doctor` commands).
+"""The render stage end to end (pipeline/render/loop.py, the `render` and `doctor` commands).
 
 Tiny renders only (64x36 to 96x54, a few spp, seed = frame number): they check files, channels,
-headers, resume and bad input, not image quality (tests/test_scene.py does that).
+headers, resume and bad input, not image quality (tests/render/test_scene.py does that).
 """
 
 from __future__ import annotations

@@ -137,3 +137,29 @@ def test_a_clean_render_prints_nothing_on_stderr_but_its_bar(tmp_path, capfd, re
     err = capfd.readouterr().err
     assert "EXR_ERR" not in err and "Unable to open" not in err, err
     assert OpenEXR.File(str(damaged), header_only=True).header()["frame"] == 2  # rendered again
+
+
+def test_z_is_planar_depth_and_depth_t_the_ray_distance(tmp_path, render_variant):
+    """A flat wall square to the camera: planar Z is the camera's distance everywhere off the
+    drops, the ray distance grows towards the corners by 1 / cos (and would fail the first check)."""
+    from pipeline.render.camera import camera_placement, pixel_view_cosines
+
+    extra = '[render]\naovs = true\nray_depth = true\n[camera]\nframing = "fill"\n'
+    shot = shot_file(tmp_path, extra)
+    assert main(["render", str(shot), "--out", str(tmp_path / "o"), "--frames", "1", "--resolution", "64x36",
+                 "--spp", "4"]) == 0
+    with OpenEXR.File(str(tmp_path / "o" / "frames" / "tiny.0001.exr"), separate_channels=True) as exr:
+        ch = {n: np.array(c.pixels) for n, c in exr.channels().items()}
+        header = dict(exr.header())
+    assert header["depthConvention"] == "planar"
+    assert ch["Z"].dtype == np.float32 and ch["depth.T"].dtype == np.float32
+    wall = ch["droplet.Y"] == 0
+    loaded = load_shot(shot).with_overrides("render", resolution=(64, 36))
+    place = camera_placement(loaded)
+    distance = float(np.linalg.norm(place.target - place.origin))
+    # A pixel's 4 samples fall at random in it, and the cosine is the centre's: at 64 px across
+    # a 40 degree view the mean strays from the centre's by a few 1e-4 (up to ~2e-3 at the edges).
+    np.testing.assert_allclose(ch["Z"][wall], distance, rtol=3e-3)
+    assert np.median(np.abs(ch["Z"][wall] / distance - 1)) < 5e-4
+    assert np.ptp(ch["depth.T"][wall]) > 0.02 * distance  # the ray distance is not flat
+    np.testing.assert_allclose(ch["depth.T"] * pixel_view_cosines(loaded), ch["Z"], rtol=1e-6)

@@ -1,4 +1,5 @@
-"""The render scene (pipeline/scene.py): the dict without rendering, then what Mitsuba sees.
+"""The render scene (pipeline/render/scene.py and the camera, lights, pane and geometry modules it
+assembles): the dict without rendering, then what Mitsuba sees.
 
 Renders are tiny (<= 96x54, <= 32 spp, fixed seeds). Each image check is paired with a deliberately
 broken variant (flipped normal map, ior 1, swapped roughness, a per-frame constant change) that the

@@ -1,5 +1,7 @@
-"""The AOVs (render.aovs): depth Z, shading normals N and first-hit albedo, named by the one
-table in `render.channels` (the `aov` integrator's order)."""
+"""The AOVs (render.aovs): planar depth Z (distance along the camera's view axis, metres; inf where
+nothing is hit; header `depthConvention = "planar"`), the ray distance `depth.T` with
+render.ray_depth, shading normals N and first-hit albedo, named by the one table in
+`render.channels` (the `aov` integrator's order)."""
 
 from __future__ import annotations
 
@@ -9,14 +11,15 @@ from ...config import Shot
 from .base import Channel, FrameContext, Output
 
 DEPTH = (Channel("Z", np.float32),)
+RAY_DEPTH = (Channel("depth.T", np.float32),)
 NORMAL = tuple(Channel(f"N.{a}", np.float16) for a in "XYZ")
 ALBEDO = tuple(Channel(f"albedo.{c}", np.float16) for c in "RGB")
 # Coverage below this counts as no hit (the depth of a pixel that barely touches a shape is noise).
 MIN_COVERAGE = 1e-4
 
 
-def z_channel(depth: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """Mean ray distance of a pixel's hits, inf where nothing is hit. The film averages depth over
+def hit_depth(depth: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Mean `depth` AOV of a pixel's hits, inf where nothing is hit. The film averages depth over
     all of a pixel's samples, misses counting 0: dividing by the coverage (alpha) gives the mean
     over the hits."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -30,11 +33,23 @@ class Aovs(Output):
         return shot.render.aovs
 
     def channels(self, shot: Shot) -> tuple[Channel, ...]:
-        return DEPTH + NORMAL + ALBEDO
+        return DEPTH + (RAY_DEPTH if shot.render.ray_depth else ()) + NORMAL + ALBEDO
 
     def compute(self, ctx: FrameContext) -> dict[str, np.ndarray]:
-        out = {DEPTH[0].name: z_channel(ctx.aov("depth")[..., 0].astype(np.float32), ctx.image[..., 3])}
+        from ..camera import NEAR_CLIP, pixel_view_cosines
+
+        # Mitsuba's `depth` is the distance from the near plane along the ray, already the mean
+        # over the pixel's hits (alpha-divided): the pixel's cosine applies to it once, and the
+        # near plane adds NEAR_CLIP along the axis (NEAR_CLIP / cos along the ray); inf stays inf.
+        t = hit_depth(ctx.aov("depth")[..., 0].astype(np.float32), ctx.image[..., 3]).astype(np.float64)
+        cos = pixel_view_cosines(ctx.shot)
+        out = {DEPTH[0].name: (t * cos + NEAR_CLIP).astype(np.float32)}
+        if ctx.shot.render.ray_depth:
+            out[RAY_DEPTH[0].name] = (t + NEAR_CLIP / cos).astype(np.float32)
         for table, name in ((NORMAL, "normal"), (ALBEDO, "albedo")):
             data = ctx.aov(name)
             out.update({c.name: data[..., i].astype(c.dtype) for i, c in enumerate(table)})
         return out
+
+    def header(self, ctx: FrameContext) -> dict[str, str]:
+        return {"depthConvention": "planar"}
