@@ -9,6 +9,7 @@ wet_coat * W over the dry material, thinning as the trail dries.
 
 from __future__ import annotations
 
+import sys
 import threading
 from dataclasses import dataclass
 
@@ -110,41 +111,106 @@ def wet_base_color(albedo: np.ndarray, wet_on_albedo: np.ndarray, darkening: flo
     return albedo * (1.0 - darkening * wet_on_albedo)[..., None]
 
 
-# The wet base colour is recomputed in tiles of this many texels a side (where the wetness changed).
+# The trail maps are recomputed in tiles of this many texels a side (where the wetness changed).
 BASE_TILE = 64
 
 
-class WetBaseCache:
-    """The wet base colour of frame after frame, recomputing only the tiles whose wetness changed
-    since the previous call (a trail grows by a few strokes a frame; the base colour map is the
-    largest per-frame cost outside `mi.render`). Byte for byte what `wet_base_color` of
-    `resample_to` gives, in any order of frames; thread-safe. Each result is a new array, kept
-    in Mitsuba's row order underneath (the result is a flipped view of it), so the upload needs
-    no copy (`plugins.to_mitsuba_rows` of it is the contiguous array itself)."""
+class TrailMapsCache:
+    """The trail-driven maps (roughness, wet base colour, coat) of frame after frame, recomputing
+    only the tiles whose wetness changed: a trail grows by a few strokes a frame, and these maps
+    (the base colour at the albedo's resolution above all) were the largest per-frame cost
+    outside `mi.render`. Byte for byte what `trail_maps` gives, in any order of frames;
+    thread-safe.
+
+    Results live in buffers kept in Mitsuba's row order (a result is a flipped view of one, so
+    `plugins.to_mitsuba_rows` needs no copy). A buffer is patched in place only once nothing
+    outside the cache refers to it any more (the frame it held is done with); while every buffer
+    is still referenced (a renderer holds the current frame while staging the next, an output
+    may hold a neighbour), a new one is made from the latest: a result never changes under its
+    holder."""
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
         self._key: tuple | None = None
-        self._wetness: np.ndarray | None = None
-        self._flipped: np.ndarray | None = None
+        self._dry: float | np.ndarray = 0.0
+        self._buffers: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
+        """(wetness it holds, flipped (roughness, base, coat)), the latest last."""
 
-    def __call__(self, albedo: np.ndarray, wetness: np.ndarray, darkening: float) -> np.ndarray:
-        shape = albedo.shape[:2]
-        key = (id(albedo), albedo.shape, wetness.shape, float(darkening))
+    def __call__(self, shot: Shot, surface: SurfaceMaps, wetness: np.ndarray) -> tuple[np.ndarray, ...]:
+        trail = shot.trail
+        key = (id(surface), surface.albedo.shape, wetness.shape, trail.dry_roughness, trail.wet_roughness,
+               trail.wet_darkening, trail.wet_coat)
         with self._lock:
-            if self._key != key or self._wetness is None or self._flipped is None:
-                base = wet_base_color(albedo, resample_to(wetness, shape), darkening)
-                flipped = np.ascontiguousarray(base[::-1])
-            else:
-                flipped = self._flipped.copy()
-                base = flipped[::-1]
-                for rows, cols in _dirty_tiles(wetness != self._wetness, shape):
-                    wet = wetness[rows, cols] if wetness.shape == shape else resample_rows(
-                        wetness, shape, np.arange(rows.start, rows.stop), cols
-                    )
-                    base[rows, cols] = wet_base_color(albedo[rows, cols], wet, darkening)
-            self._key, self._wetness, self._flipped = key, wetness.copy(), flipped
-            return flipped[::-1]
+            if self._key != key or not self._buffers:
+                self._key, self._dry = key, dry_roughness(shot, surface, wetness.shape)
+                flipped = tuple(np.ascontiguousarray(m[::-1]) for m in trail_maps(shot, surface, wetness, self._dry))
+                self._buffers = [(wetness.copy(), flipped)]
+                return tuple(m[::-1] for m in flipped)
+            free = [i for i, b in enumerate(self._buffers[:-1]) if _unreferenced(b[1])]
+            if free:  # patch a buffer nobody holds from the wetness it holds
+                held, flipped = self._buffers.pop(free[0])
+            else:  # all held: a new buffer from the latest
+                latest_wetness, latest = self._buffers[-1]
+                held, flipped = latest_wetness.copy(), tuple(m.copy() for m in latest)
+                self._buffers = self._buffers[-MAPS_BUFFERS + 1 :]
+            self._patch(shot, surface, wetness, held, flipped)
+            np.copyto(held, wetness)
+            self._buffers.append((held, flipped))
+            return tuple(m[::-1] for m in flipped)
+
+    def _patch(self, shot, surface, wetness, held, flipped) -> None:
+        trail = shot.trail
+        changed = wetness != held
+        rough, base, coat = (m[::-1] for m in flipped)
+        for rows, cols in _dirty_tiles(changed, wetness.shape):
+            w = wetness[rows, cols]
+            dry = self._dry if np.isscalar(self._dry) else self._dry[rows, cols]
+            rough[rows, cols] = roughness_map(w, dry, trail.wet_roughness)
+            coat[rows, cols] = coat_map(w, trail.wet_coat)
+        shape = surface.albedo.shape[:2]
+        tiles = _dirty_tiles(changed, shape)
+        wet = np.clip(wetness, 0, 1).astype(np.float32) if tiles else wetness
+        for rows, cols in tiles:
+            part = wet[rows, cols] if wet.shape == shape else resample_rows(
+                wet, shape, np.arange(rows.start, rows.stop), cols
+            )
+            base[rows, cols] = wet_base_color(surface.albedo[rows, cols], part, trail.wet_darkening)
+
+
+# Buffers the trail-maps cache keeps at most (two serve a renderer: the current frame and the next).
+MAPS_BUFFERS = 3
+
+
+def _unreferenced(arrays: tuple[np.ndarray, ...]) -> bool:
+    """Nothing but the cache refers to these arrays: no result view of them is alive (CPython
+    counts: the cache's tuple and this call's argument)."""
+    return all(sys.getrefcount(a) <= 3 for a in arrays)
+
+
+def dry_roughness(shot: Shot, surface: SurfaceMaps, shape: tuple[int, int]) -> float | np.ndarray:
+    """The dry roughness: the surface's roughness map resampled to the wetness's `shape` when it
+    has one, else the shot's trail.dry_roughness."""
+    dry_map = getattr(surface, "roughness", None)
+    if dry_map is None:
+        return shot.trail.dry_roughness
+    return resample_to(np.asarray(dry_map, np.float32), shape)
+
+
+def coat_map(wetness: np.ndarray, wet_coat: float) -> np.ndarray:
+    """The water film's clear-coat strength wet_coat x W (model.md 6), float32."""
+    return (wet_coat * np.clip(wetness, 0.0, 1.0)).astype(np.float32)
+
+
+def trail_maps(
+    shot: Shot, surface: SurfaceMaps, wetness: np.ndarray, dry: float | np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(roughness, wet base colour, coat) of a wetness map, our row convention (model.md 6)."""
+    dry = dry_roughness(shot, surface, wetness.shape) if dry is None else dry
+    rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
+    coat = coat_map(wetness, shot.trail.wet_coat)
+    wet = np.clip(wetness, 0, 1).astype(np.float32)
+    base = wet_base_color(surface.albedo, resample_to(wet, surface.albedo.shape[:2]), shot.trail.wet_darkening)
+    return rough, base, coat
 
 
 def _dirty_tiles(changed: np.ndarray, shape: tuple[int, int], tile: int = BASE_TILE) -> list[tuple[slice, slice]]:
@@ -169,10 +235,10 @@ def _dirty_tiles(changed: np.ndarray, shape: tuple[int, int], tile: int = BASE_T
 
 def frame_data(
     shot: Shot, surface: SurfaceMaps, droplets: dict[str, np.ndarray], wetness: np.ndarray,
-    base_cache: WetBaseCache | None = None,
+    maps_cache: TrailMapsCache | None = None,
 ) -> FrameData:
     """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6);
-    `base_cache`: reuse the base colour rows whose wetness did not change (a renderer's frames)."""
+    `maps_cache`: reuse the map tiles whose wetness did not change (a renderer's frames)."""
     alive = np.asarray(droplets["alive"], dtype=bool)
     a = np.asarray(droplets["radius"], dtype=np.float64)[alive]
     theta = shot.droplets.contact_angle
@@ -187,17 +253,7 @@ def frame_data(
     heading = np.tile(np.asarray(surface_frame(shot.surface.tilt)[0], dtype=np.float64), (n, 1))
     if "heading" in droplets:
         heading = np.asarray(droplets["heading"], dtype=np.float64)[alive].reshape(-1, 3)
-    dry = shot.trail.dry_roughness
-    dry_map = getattr(surface, "roughness", None)
-    if dry_map is not None:
-        dry = resample_to(np.asarray(dry_map, np.float32), wetness.shape)
-    rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
-    coat = (shot.trail.wet_coat * np.clip(wetness, 0.0, 1.0)).astype(np.float32)
-    wet = np.clip(wetness, 0, 1).astype(np.float32)
-    if base_cache is None:
-        base = wet_base_color(surface.albedo, resample_to(wet, surface.albedo.shape[:2]), shot.trail.wet_darkening)
-    else:
-        base = base_cache(surface.albedo, wet, shot.trail.wet_darkening)
+    rough, base, coat = trail_maps(shot, surface, wetness) if maps_cache is None else maps_cache(shot, surface, wetness)
     return FrameData(
         centres=centres,
         radii=sphere_radius(a, theta),

@@ -199,7 +199,7 @@ class ShotRenderer:
     ):
         import mitsuba as mi
 
-        from .frame import WetBaseCache, frame_data
+        from .frame import TrailMapsCache, frame_data
         from .scene import scene_dict
         from .update import FrameUpdater
 
@@ -210,8 +210,8 @@ class ShotRenderer:
         self.variant = variant
         self.surface = surface if surface is not None else read_surface_maps(sim)
         self._frame_data = frame_data
-        # Frame after frame only the base colour's tiles under new wetness are computed again.
-        self._base_cache = WetBaseCache()
+        # Frame after frame only the trail maps' tiles under new wetness are computed again.
+        self._maps_cache = TrailMapsCache()
         # The shot's plan (pool size, tessellation) from the whole simulation: the scene's shape
         # is the same for every frame and every batch, so a frame renders the same bytes
         # whichever frames were rendered before it in the process.
@@ -249,7 +249,7 @@ class ShotRenderer:
             self.surface,
             read_droplets(self.sim.droplets(frame)),
             read_trail(self.sim.trail(frame)),
-            base_cache=self._base_cache,
+            maps_cache=self._maps_cache,
         )
 
     def _read(self, frame: int):
@@ -405,17 +405,9 @@ def _render_frames(
             start = time.perf_counter()
             upcoming = (todo[done], io) if done < len(todo) else None
             image = renderer.render_frame(frame, spp=spp, seed=frame, then=upcoming)
-            ctx = FrameContext(
-                shot=shot, frame=frame, seed=frame, spp=spp, renderer=renderer, image=image,
-                frame_data=renderer.current, neighbour=renderer.frame_data, plan=renderer.plan,
-            )
-            channels: dict[str, np.ndarray] = {}
-            header = frame_attributes(shot, frame, spp, frame, renderer.variant, keys)
-            for output in outputs:
-                channels.update(_checked(output, shot, output.compute(ctx)))
-                header.update(output.header(ctx))
-            if ctx.denoise_seconds:
-                result.denoise_seconds.append(ctx.denoise_seconds)
+            channels, header, denoising = _compute_outputs(shot, frame, spp, image, renderer, outputs, keys)
+            if denoising:
+                result.denoise_seconds.append(denoising)
             if writing is not None:
                 writing.result()  # one frame in flight at most; raises what the write raised
             writing = io.submit(_write, renderer, paths.frame(shot.shot.name, frame), channels, header)
@@ -427,6 +419,24 @@ def _render_frames(
             writing.result()
         if progress is not None:
             progress(len(todo), len(todo))
+
+
+def _compute_outputs(
+    shot: Shot, frame: int, spp: int, image: np.ndarray, renderer: ShotRenderer, outputs, keys: FrameKeys
+) -> tuple[dict[str, np.ndarray], dict[str, Any], float]:
+    """Every enabled output's channels and header attributes for the frame just rendered, and the
+    seconds spent denoising. The FrameContext lives only here, so what it holds (the frame's
+    maps) is free for the next frame's staging once this returns."""
+    ctx = FrameContext(
+        shot=shot, frame=frame, seed=frame, spp=spp, renderer=renderer, image=image,
+        frame_data=renderer.current, neighbour=renderer.frame_data, plan=renderer.plan,
+    )
+    channels: dict[str, np.ndarray] = {}
+    header = frame_attributes(shot, frame, spp, frame, renderer.variant, keys)
+    for output in outputs:
+        channels.update(_checked(output, shot, output.compute(ctx)))
+        header.update(output.header(ctx))
+    return channels, header, ctx.denoise_seconds
 
 
 def _write(renderer: ShotRenderer, path: Path, channels: dict[str, np.ndarray], header: dict[str, Any]) -> None:
