@@ -10,6 +10,8 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 
+import numpy as np
+
 from ..config import Shot
 from ..io.images import write_text
 from ..io.simframes import (
@@ -62,10 +64,13 @@ def simulate_shot(
     sim = make_simulation(shot, surface)
     start = time.perf_counter()
     work = 0
+    max_live = 0
     for frame in range(1, frames + 1):
         if frame > 1:
             work += sim.step_frame()
-        write_droplets(paths.droplets(frame), **sim.frame_arrays())
+        table = sim.frame_arrays()
+        max_live = max(max_live, int(np.count_nonzero(table["alive"])))
+        write_droplets(paths.droplets(frame), **table)
         write_trail(paths.trail(frame), sim.wetness)
         if progress is not None:
             progress(frame, frames)
@@ -75,6 +80,8 @@ def simulate_shot(
         "fps": shot.shot.fps,
         "substeps": shot.shot.substeps,
         "droplet_substeps": work,
+        # The most drops alive in any one frame: the render sizes its pool of drop shapes from it.
+        "max_live": max_live,
         "seconds": round(time.perf_counter() - start, 3),
         "normal_map_shape": list(surface.normal_map.shape),
         "trail_shape": list(sim.wetness.shape),
