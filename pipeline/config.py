@@ -13,16 +13,26 @@ import hashlib
 import json
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, Union
 
 import numpy as np
 import tomli_w
 import tomllib
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, Discriminator, Field, Tag, ValidationError, model_validator
 
 from .errors import InputError
 from .geometry import surface_frame
 from .io.images import ImageError, read_image
+from .sections import (
+    MODEL_DOC,
+    NAME_MAX,
+    RadiusRange,
+    UnitInterval,
+    Vec3,
+    _check_range,
+    _Section,
+)
+from .sim.models import CONFIGS, DEFAULT_MODEL
 
 PROCEDURAL_TEXTURES = ("brick_wall", "plaster", "stone", "patterned_glass")
 """Built-ins with their own colour and height (pipeline/sim/textures.py), seeded from shot.seed."""
@@ -39,33 +49,6 @@ RENDER_VERSION = 2  # 2: box film filter, frames rendered in deterministic passe
 
 class ShotError(InputError):
     """A shot file that cannot be used; the message is one line: file, key, reason."""
-
-
-class _Section(BaseModel):
-    # strict: no silent "48" -> 48 or true -> 1 coercion; frozen: stages cannot mutate the shot;
-    # TOML's nan and inf are refused everywhere: no key has a use for them.
-    model_config = ConfigDict(
-        extra="forbid", frozen=True, strict=True, use_attribute_docstrings=True, allow_inf_nan=False
-    )
-
-
-PositiveFloat = Annotated[float, Field(gt=0)]
-UnitInterval = Annotated[float, Field(ge=0, le=1)]
-# A drop's contact radius a, metres (10 um to 5 cm), and a [min, max] range of them.
-ContactRadius = Annotated[float, Field(ge=1e-5, le=0.05)]
-RadiusRange = tuple[ContactRadius, ContactRadius]
-# World coordinates and directions: a scene within 10 km of the origin (float32 in the renderer
-# keeps millimetres there).
-Coordinate = Annotated[float, Field(ge=-1e4, le=1e4)]
-Vec3 = tuple[Coordinate, Coordinate, Coordinate]
-# The longest name a file system takes is 255 bytes; frames add ".FFFF.exr" and a temporary prefix.
-NAME_MAX = 100
-
-
-def _check_range(key: str, pair: tuple[float, float]) -> None:
-    """A [min, max] key whose ends are reversed, named the way `_describe` reads it."""
-    if pair[0] > pair[1]:
-        raise ValueError(f"{key}: min {pair[0]} is larger than max {pair[1]}")
 
 
 class ShotSection(_Section):
@@ -158,111 +141,36 @@ class DropletsSection(_Section):
         return self
 
 
-# Water on common surfaces (model.md 4.3, 4.4): advancing and receding contact angles (degrees),
-# the friction coefficient beta of F = F0 + beta w eta U (Li et al. 2023: 20-200) and the film
-# a sliding drop leaves behind (metres). Glass is smooth and wets well; paint is hydrophobic and
-# smooth; stone is rough: strong pinning, high friction, a thick film soaked up.
-MATERIALS: dict[str, dict[str, float]] = {
-    "glass": {"theta_a": 40.0, "theta_r": 20.0, "friction_beta": 40.0, "film_thickness": 1e-6},
-    "paint": {"theta_a": 85.0, "theta_r": 60.0, "friction_beta": 80.0, "film_thickness": 2e-6},
-    "stone": {"theta_a": 95.0, "theta_r": 45.0, "friction_beta": 150.0, "film_thickness": 6e-6},
-}
-Angle = Annotated[float, Field(gt=0, lt=180)]
+def _physics_tag(value: Any) -> str | None:
+    """The model a [physics] table or config object is for (absent: the paper's)."""
+    if isinstance(value, dict):
+        return value.get("model", DEFAULT_MODEL)
+    return getattr(value, "model", None)
 
 
-class PhysicsSection(_Section):
-    model: Literal["jonsson-hast", "physical"] = "jonsson-hast"
-    """Dynamics model: `jonsson-hast` is the paper's (model.md 3); `physical` adds friction against the
-    velocity, pinning and the switches below (model.md 4). Keys marked physical: apply to it only."""
-    affinity: float = Field(3.0e-5, ge=0, le=1)
-    """Resistance alpha in newtons (eq. 1): droplets whose driving force |d| is below it stay put."""
-    max_speed: float = Field(0.1, gt=0, le=100)
-    """Speed cap in m/s (paper 3.3)."""
-    bump_epsilon: float = Field(0.02, ge=0, lt=1)
-    """Bumpiness threshold: a point is bumpy where N . N' < 1 - epsilon (eq. 9)."""
-    bumpy_speed_factor: float = Field(0.4, gt=0, le=1)
-    """On bumpy points the speed cap is max_speed times this factor."""
-    gravity: tuple[
-        Annotated[float, Field(ge=-1000, le=1000)],
-        Annotated[float, Field(ge=-1000, le=1000)],
-        Annotated[float, Field(ge=-1000, le=1000)],
-    ] = (0.0, 0.0, -9.81)
-    """Gravity in m/s^2, world coordinates, Z up (each component within +-1000)."""
-    material: Literal["glass", "paint", "stone"] = "paint"
-    """physical: what the water sits on; sets theta_a, theta_r, friction_beta and film_thickness
-    where they are not given (README: materials)."""
-    theta_a: Angle | None = None
-    """physical: advancing contact angle, degrees (default: the material's)."""
-    theta_r: Angle | None = None
-    """physical: receding contact angle, degrees (default: the material's); below theta_a."""
-    surface_tension: float = Field(0.072, gt=0, le=1)
-    """physical: surface tension gamma of the liquid, N/m (water 0.072)."""
-    viscosity: float = Field(1e-3, gt=0, le=10)
-    """physical: dynamic viscosity eta, Pa s (water 1e-3)."""
-    friction_beta: float | None = Field(None, gt=0, le=1000)
-    """physical: kinetic friction coefficient beta of F = F0 + beta w eta U (default: the material's)."""
-    pinning: bool = True
-    """physical: static retention F0 = k gamma w (cos theta_r - cos theta_a) holds drops below it (4.3)."""
-    retention_k: float = Field(math.pi / 2, gt=0, le=10)
-    """physical: the factor k of the retention force (pi/2 for a circular contact line)."""
-    wetting: bool = True
-    """physical: a sliding drop leaves a film behind and shrinks (4.5)."""
-    film_thickness: float | None = Field(None, ge=0, le=1e-3)
-    """physical: thickness of the film left behind, metres (default: the material's)."""
-    pearls: bool = True
-    """physical: above the critical capillary number a drop sheds static pearls from its tail (4.6)."""
-    pearl_capillary: float = Field(2e-3, gt=0, le=1)
-    """physical: critical capillary number eta U / gamma for pearling; the elongation peaks there."""
-    pearl_fraction: float = Field(0.03, gt=0, lt=0.5)
-    """physical: fraction of its mass a drop gives each pearl."""
-    pearl_spacing: float = Field(4.0, gt=0, le=1000)
-    """physical: distance between pearls, in contact radii of the shedding drop."""
-    trail_attraction: float = Field(0.3, ge=0, le=2)
-    """physical: pull of wet ground on the contact line (the drop in cos theta between dry and wet);
-    0 = off (4.7)."""
-    wet_retention: UnitInterval = 0.5
-    """physical: fraction by which full wetness lowers the retention force (4.7)."""
-    merging: bool = True
-    """physical: drops whose contact discs overlap merge, conserving mass and momentum (4.8)."""
-    wind: Vec3 = (0.0, 0.0, 0.0)
-    """physical: wind velocity, m/s, world (4.10)."""
-    wind_gust: UnitInterval = 0.0
-    """physical: relative strength of gusts (the wind varies by +- this fraction)."""
-    wind_gust_period: float = Field(2.0, gt=0, le=1e4)
-    """physical: seconds between gusts."""
-    drag_coefficient: float = Field(1.0, ge=0, le=10)
-    """physical: aerodynamic drag coefficient of a drop's cap."""
-    channelling: float = Field(0.0, ge=0, le=100)
-    """physical: capillary channelling k of -k gamma a grad(h), steering drops into grooves (4.12; 0 = off)."""
-    footprint_samples: int = Field(0, ge=0, le=64)
-    """physical: normals sampled on the contact line for the bumpiness of a drop's footprint (4.1; 0 = off)."""
-    affinity_noise: float = Field(0.0, ge=0, le=10)
-    """physical: standard deviation of a smooth random variation of the retention force (4.2)."""
-    affinity_correlation: float = Field(8.0, gt=0, le=1024)
-    """physical: correlation length of that variation, in bump-map texels."""
-    affinity_bump: float = Field(0.0, ge=0, le=10)
-    """physical: how much bumpier ground retains more (4.2, from the bump map)."""
-    affinity_map: str | None = None
-    """physical: image whose luminance scales the retention force (mean = 1), path relative to the shot file."""
+Physics = Annotated[
+    Union[tuple(Annotated[config, Tag(name)] for name, config in CONFIGS.items())],  # noqa: UP007
+    Discriminator(_physics_tag),
+]
+"""[physics]: one config class per model (`pipeline/sim/models/*_config.py`), chosen by `model`."""
 
-    @model_validator(mode="after")
-    def _hysteresis(self) -> PhysicsSection:
-        if self.angles()[1] >= self.angles()[0]:
-            raise ValueError(f"theta_r: {self.angles()[1]} must be below theta_a {self.angles()[0]}")
-        return self
 
-    def angles(self) -> tuple[float, float]:
-        """(theta_a, theta_r) in degrees, given or the material's."""
-        m = MATERIALS[self.material]
-        return (
-            self.theta_a if self.theta_a is not None else m["theta_a"],
-            self.theta_r if self.theta_r is not None else m["theta_r"],
-        )
+def key_owners(section: str, key: str) -> list[str]:
+    """The models that alone read `section.key`; empty when every model reads it."""
+    if section == "physics":
+        if key == "model":
+            return []
+        owners = [name for name, config in CONFIGS.items() if key in config.model_fields]
+        return [] if len(owners) == len(CONFIGS) else owners
+    return [name for name, c in CONFIGS.items() if section in c.OWN_KEYS or f"{section}.{key}" in c.OWN_KEYS]
 
-    def resolved(self, key: str) -> float:
-        """A material-defaulted key (friction_beta, film_thickness): given or the material's."""
-        value = getattr(self, key)
-        return value if value is not None else MATERIALS[self.material][key]
+
+def _given_keys(value: Any) -> list[str]:
+    if isinstance(value, dict):
+        return list(value)
+    if isinstance(value, BaseModel):
+        return sorted(value.model_fields_set)
+    return []
 
 
 class RainSection(_Section):
@@ -418,13 +326,32 @@ class Shot(_Section):
     shot: ShotSection = ShotSection()
     surface: SurfaceSection = SurfaceSection()
     droplets: DropletsSection = DropletsSection()
-    physics: PhysicsSection = PhysicsSection()
+    physics: Physics = CONFIGS[DEFAULT_MODEL]()
     rain: RainSection = RainSection()
     trail: TrailSection = TrailSection()
     render: RenderSection = RenderSection()
     camera: CameraSection = CameraSection()
     light: LightSection = LightSection()
     background: BackgroundSection = BackgroundSection()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _models_keys(cls, data: Any) -> Any:
+        """A key the chosen model does not read is refused, naming the model that reads it."""
+        if not isinstance(data, dict):
+            return data
+        model = _physics_tag(data.get("physics", {}))
+        if model not in CONFIGS:
+            return data  # the union names the bad model
+        for section, value in data.items():
+            for key in _given_keys(value):
+                owners = key_owners(section, key)
+                if owners and model not in owners:
+                    them = ", ".join(f'"{o}"' for o in owners)
+                    raise ValueError(
+                        f'{section}.{key}: read only by model{"s" if len(owners) > 1 else ""} {them}, not "{model}"'
+                    )
+        return data
 
     @model_validator(mode="after")
     def _views(self) -> Shot:
@@ -462,8 +389,19 @@ class Shot(_Section):
         return None if tex in BUILTIN_TEXTURES else Path(tex)
 
     def to_toml_dict(self) -> dict[str, Any]:
-        """Every key with its value (defaults filled in), ready for TOML (None values omitted)."""
-        return _drop_none(self.model_dump(mode="json"))
+        """Every key the shot's model reads with its value (defaults filled in), ready for TOML
+        (None values omitted)."""
+        return _drop_none(self._read_keys(self.model_dump(mode="json")))
+
+    def _read_keys(self, dumped: dict[str, Any]) -> dict[str, Any]:
+        """`dumped` without the sections and keys the shot's model does not read."""
+        model = self.physics.model
+        out: dict[str, Any] = {}
+        for section, values in dumped.items():
+            kept = {k: v for k, v in values.items() if model in key_owners(section, k) or not key_owners(section, k)}
+            if kept or not values:
+                out[section] = kept
+        return out
 
     def to_toml(self) -> str:
         return tomli_w.dumps(self.to_toml_dict())
@@ -472,6 +410,12 @@ class Shot(_Section):
         """Hash of everything the simulation output depends on (render settings excluded),
         so changing spp or the camera never re-simulates."""
         data = {k: v for k, v in self.model_dump(mode="json").items() if k in _SIMULATION_SECTIONS}
+        # Hashed as the flat [physics] of before the split into one config per model (every
+        # model's defaults, then this shot's keys), so existing simulation folders stay current.
+        flat: dict[str, Any] = {}
+        for config in CONFIGS.values():
+            flat.update(config().model_dump(mode="json"))
+        data["physics"] = flat | data["physics"]
         # Frames only add to the end and the name only labels: neither changes a simulated frame.
         data["shot"] = {k: v for k, v in data["shot"].items() if k not in ("name", "frames")}
         data["surface"] = {k: v for k, v in data["surface"].items() if k not in _RENDER_SURFACE_KEYS}
@@ -483,8 +427,9 @@ class Shot(_Section):
             image = getattr(self.surface, key)
             if image:
                 data[f"{key}_sha256"] = _sha256_or_none(Path(image))
-        if self.physics.affinity_map:
-            data["affinity_map_sha256"] = _sha256_or_none(Path(self.physics.affinity_map))
+        affinity_map = getattr(self.physics, "affinity_map", None)
+        if affinity_map:
+            data["affinity_map_sha256"] = _sha256_or_none(Path(affinity_map))
         blob = json.dumps(data, sort_keys=True).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -506,9 +451,14 @@ class Shot(_Section):
 
     def with_overrides(self, section: str, **values: Any) -> Shot:
         """A copy with some keys of one section replaced, validated like the file was."""
-        merged = self.model_dump(mode="python")
-        merged[section] = {**merged[section], **values}
-        return Shot.model_validate(merged)
+        merged = self._read_keys(self.model_dump(mode="python"))
+        if section == "physics" and values.get("model", self.physics.model) != self.physics.model:
+            # Another model: the keys of this one that it does not read go.
+            fields = CONFIGS[values["model"]].model_fields if values["model"] in CONFIGS else {}
+            merged["physics"] = {k: v for k, v in merged["physics"].items() if k in fields}
+        merged[section] = {**merged.get(section, {}), **values}
+        shot = Shot.model_validate(merged)
+        return shot
 
 
 _SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "rain", "trail")
@@ -551,6 +501,8 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
 
 def _known_keys(loc: tuple[Any, ...]) -> list[str]:
     """The valid keys at the place an unknown key was found, for a 'did you mean' hint."""
+    if loc[:1] == ("physics",) and len(loc) == 2:
+        return list(_physics_fields())
     model: type[BaseModel] = Shot
     for item in loc[:-1]:
         field = model.model_fields.get(str(item))
@@ -560,8 +512,21 @@ def _known_keys(loc: tuple[Any, ...]) -> list[str]:
     return list(model.model_fields)
 
 
+def _physics_fields() -> dict[str, Any]:
+    """Every model's [physics] fields, `model` first, each once (the first model's wins)."""
+    fields: dict[str, Any] = {}
+    for config in CONFIGS.values():
+        fields.update({k: v for k, v in config.model_fields.items() if k not in fields})
+    return fields
+
+
 def _describe(error: dict[str, Any]) -> tuple[str, str]:
     loc = tuple(error["loc"])
+    if loc[:1] == ("physics",) and len(loc) > 1 and loc[1] in CONFIGS:
+        loc = (loc[0], *loc[2:])  # the union's tag is not a key
+    if error["type"] == "union_tag_invalid":
+        expected = " or ".join(repr(name) for name in CONFIGS)
+        return _format_loc((*loc, "model")), f"Input should be {expected}"
     if error["type"] == "extra_forbidden":
         hint = difflib.get_close_matches(str(loc[-1]), _known_keys(loc), n=1)
         reason = "unknown key" + (f" (did you mean '{hint[0]}'?)" if hint else "")
@@ -626,7 +591,7 @@ def _resolve_files(shot: Shot, path: Path, texture_required: bool = True) -> Sho
             if texture_required:
                 _check_image(image, path, f"surface.{key}")
             shot = shot.with_overrides("surface", **{key: str(image)})
-    if shot.physics.affinity_map:
+    if getattr(shot.physics, "affinity_map", None):
         amap = _resolve(base / shot.physics.affinity_map, path, "physics.affinity_map")
         _check_image(amap, path, "physics.affinity_map")
         shot = shot.with_overrides("physics", affinity_map=str(amap))
@@ -676,8 +641,11 @@ def key_reference() -> str:
     lines: list[str] = []
     for section, field in Shot.model_fields.items():
         lines += ["", f"**[{section}]**", "", "| key | default | meaning |", "|---|---|---|"]
-        for key, info in field.annotation.model_fields.items():
+        fields = _physics_fields() if section == "physics" else field.annotation.model_fields
+        for key, info in fields.items():
             default = info.default
+            if section == "physics" and key == "model":
+                info = Field(DEFAULT_MODEL, description=MODEL_DOC)
             if default is None:
                 shown = "(none)"
             else:

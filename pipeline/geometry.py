@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 WATER_DENSITY = 1000.0  # kg / m^3
+AIR_DENSITY = 1.2  # kg / m^3 (the drag on a drop in wind, model.md 4.10)
 
 
 def surface_frame(tilt_degrees: float) -> tuple[tuple[float, float, float], ...]:

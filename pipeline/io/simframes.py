@@ -19,8 +19,45 @@ from ..errors import InputError
 from .images import atomic_path, read_exr, read_exr_header, read_exr_rgb, write_exr, write_json
 
 FRAME_DIGITS = 4
-DROPLET_FIELDS = ("id", "uv", "position", "velocity", "radius", "mass", "alive")
 DEFAULT_OUTPUT_ROOT = Path("outputs")
+
+
+@dataclass(frozen=True)
+class Column:
+    """One per-drop column of a table: its name, dtype and the shape of one drop's value.
+
+    The simulation's state declares its columns with this type (pipeline/sim/state.py) and the
+    droplet frame below declares its own; both check arrays against their columns."""
+
+    name: str
+    dtype: type
+    shape: tuple[int, ...] = ()
+
+    def check(self, array: np.ndarray, n: int) -> None:
+        if array.dtype != self.dtype or array.shape != (n, *self.shape):
+            raise ValueError(
+                f"column {self.name}: expected {np.dtype(self.dtype)} {(n, *self.shape)}, "
+                f"got {array.dtype} {array.shape}"
+            )
+
+
+# A droplet frame (model.md section 7): every model writes these, in this order ...
+FRAME_COLUMNS = (
+    Column("id", np.int64),
+    Column("uv", np.float64, (2,)),
+    Column("position", np.float64, (3,)),
+    Column("velocity", np.float64, (3,)),
+    Column("radius", np.float64),
+    Column("mass", np.float64),
+    Column("alive", np.bool_),
+)
+# ... and a model may add these (the physical model's footprint shape and lineage), in this order.
+OPTIONAL_FRAME_COLUMNS = (
+    Column("elongation", np.float64),
+    Column("heading", np.float64, (3,)),
+    Column("parent", np.int64),
+)
+DROPLET_FIELDS = tuple(c.name for c in FRAME_COLUMNS)
 
 
 @dataclass(frozen=True)
@@ -142,12 +179,19 @@ def read_trail(path: Path) -> np.ndarray:
 
 
 def write_droplets(path: Path, **arrays: np.ndarray) -> None:
-    """One frame of droplet states (model.md section 7): id, uv, position, velocity, radius, mass,
-    alive, and any further per-droplet fields a model adds."""
+    """One frame of droplet states (model.md section 7): the columns of FRAME_COLUMNS and those of
+    OPTIONAL_FRAME_COLUMNS a model adds, each checked against its dtype and shape."""
     missing = set(DROPLET_FIELDS) - arrays.keys()
     if missing:
         raise ValueError(f"droplet frame lacks {sorted(missing)}")
-    ordered = {k: arrays[k] for k in DROPLET_FIELDS} | {k: v for k, v in arrays.items() if k not in DROPLET_FIELDS}
+    columns = [c for c in (*FRAME_COLUMNS, *OPTIONAL_FRAME_COLUMNS) if c.name in arrays]
+    unknown = arrays.keys() - {c.name for c in columns}
+    if unknown:
+        raise ValueError(f"droplet frame has no column {sorted(unknown)[0]!r} (io.simframes.OPTIONAL_FRAME_COLUMNS)")
+    n = len(arrays["id"])
+    for column in columns:
+        column.check(np.asarray(arrays[column.name]), n)
+    ordered = {c.name: arrays[c.name] for c in columns}
     with atomic_path(path) as tmp:
         with open(tmp, "wb") as fh:
             # np.savez stores fixed zip timestamps, so the same arrays give the same bytes.

@@ -26,7 +26,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..io.images import read_image
-from .sampling import bilinear_normal, texel_corners
+from .sampling import bilinear_normal
 from .surface import relative_luminance
 from .trail import FASTMATH
 
@@ -268,37 +268,3 @@ def footprint_bumpiness(
         dot = sx[k] * mx + sy[k] * my + sz[k] * mz
         total += math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot)
     return total / count
-
-
-# --- scalar maps ---------------------------------------------------------------------------------
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def sample_scalar(field: np.ndarray, u: float, v: float) -> float:
-    """Bilinear interpolation of a (rows, cols) float64 map at (u, v), in the map's units.
-
-    Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
-    outermost texel centres the edge texels extend (clamp), exactly as `bilinear_normal`.
-    """
-    r0, r1, c0, c1, tx, ty = texel_corners(field.shape[0], field.shape[1], u, v)
-    top = field[r0, c0] + tx * (field[r0, c1] - field[r0, c0])
-    bottom = field[r1, c0] + tx * (field[r1, c1] - field[r1, c0])
-    return top + ty * (bottom - top)
-
-
-@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def scalar_gradient(field: np.ndarray, u: float, v: float, width: float, height: float) -> tuple[float, float]:
-    """(d/dx, d/dy) of a (rows, cols) map at (u, v), in the map's units per metre.
-
-    x runs along +u, y along +v (up: towards row 0) on a `width` x `height` metre surface.
-    Central differences of `sample_scalar` half a texel either side (step 1 / cols in u and
-    1 / rows in v in all). Where a side lies beyond the outermost texel centres the clamp makes
-    that side flat, so within half a texel of the edge centres the slope is underestimated.
-    """
-    rows = field.shape[0]
-    cols = field.shape[1]
-    hu = 0.5 / cols
-    hv = 0.5 / rows
-    ddx = (sample_scalar(field, u + hu, v) - sample_scalar(field, u - hu, v)) / (2.0 * hu * width)
-    ddy = (sample_scalar(field, u, v + hv) - sample_scalar(field, u, v - hv)) / (2.0 * hv * height)
-    return ddx, ddy

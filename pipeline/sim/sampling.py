@@ -1,7 +1,8 @@
 """Bilinear sampling of the maps in the simulation's texel convention (model.md section 2).
 
 Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the edges the
-edge texels extend (clamp), as the render's bitmap lookup does. numba, callable from Python.
+edge texels extend (clamp), as the render's bitmap lookup does. The kernels are numba, callable
+from Python; `sample_normals` is the numpy form.
 """
 
 from __future__ import annotations
@@ -43,9 +44,42 @@ def bilinear_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, flo
     return nx, ny, nz
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def sample_scalar(field: np.ndarray, u: float, v: float) -> float:
+    """Bilinear interpolation of a (rows, cols) float64 map at (u, v), in the map's units.
+
+    Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the
+    outermost texel centres the edge texels extend (clamp), exactly as `bilinear_normal`.
+    """
+    r0, r1, c0, c1, tx, ty = texel_corners(field.shape[0], field.shape[1], u, v)
+    top = field[r0, c0] + tx * (field[r0, c1] - field[r0, c0])
+    bottom = field[r1, c0] + tx * (field[r1, c1] - field[r1, c0])
+    return top + ty * (bottom - top)
+
+
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float, float]:
     """The unit normal N at (u, v): the bilinear interpolation, normalised (model.md section 2)."""
     nx, ny, nz = bilinear_normal(normals, u, v)
     inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
     return nx * inv, ny * inv, nz * inv
+
+
+def sample_normals(normals: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectorised `sample_normal` in numpy: (n, 3) unit normals at arrays u, v."""
+    rows, cols = normals.shape[:2]
+    fx = np.clip(u * cols - 0.5, 0.0, cols - 1.0)
+    fy = np.clip((1.0 - v) * rows - 0.5, 0.0, rows - 1.0)
+    c0 = fx.astype(np.int64)
+    r0 = fy.astype(np.int64)
+    c1 = np.minimum(c0 + 1, cols - 1)
+    r1 = np.minimum(r0 + 1, rows - 1)
+    tx = (fx - c0)[:, None]
+    ty = (fy - r0)[:, None]
+    n = (
+        (1 - tx) * (1 - ty) * normals[r0, c0]
+        + tx * (1 - ty) * normals[r0, c1]
+        + (1 - tx) * ty * normals[r1, c0]
+        + tx * ty * normals[r1, c1]
+    )
+    return n / np.linalg.norm(n, axis=-1, keepdims=True)

@@ -23,7 +23,7 @@ from ..io.simframes import (
     write_surface_maps,
     write_trail,
 )
-from .dynamics import Simulation
+from .models import simulation_class
 from .surface import build_surface
 
 
@@ -38,12 +38,8 @@ def simulation_is_current(shot: Shot, paths: ShotPaths, frames: int) -> bool:
 
 
 def make_simulation(shot: Shot, surface):
-    """The simulation of the shot's model: the paper's, or the physical one (model.md 3, 4)."""
-    if shot.physics.model == "physical":
-        from .physical import PhysicalSimulation
-
-        return PhysicalSimulation(shot, surface)
-    return Simulation(shot, surface)
+    """The simulation of the shot's model, looked up by name in `sim.models` (model.md 3, 4)."""
+    return simulation_class(shot.physics.model)(shot, surface)
 
 
 def simulate_shot(

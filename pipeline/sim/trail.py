@@ -85,3 +85,29 @@ def stamp_capsules(
                         # Branch-free (cheaper than testing first); max() keeps stamping order-independent.
                         cover = min(1.0, max(0.0, (a - math.sqrt(ex * ex + ey * ey)) * inv_texel + 0.5))
                         wetness[r, c] = max(wetness[r, c], cover)
+
+
+# --- capsule emission, shared by every model ---------------------------------------------------
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def emit(segments: np.ndarray, i: int, k: int, x0: float, y0: float, x1: float, y1: float, a: float) -> None:
+    """Row k of drop i's segments: the capsule from (x0, y0) to (x1, y1) of contact radius a."""
+    segments[i, k, 0] = x0
+    segments[i, k, 1] = y0
+    segments[i, k, 2] = x1
+    segments[i, k, 3] = y1
+    segments[i, k, 4] = a
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def close_segments(x, y, radius, alive, stamp_x, stamp_y, segments, segment_count) -> None:
+    """The end-of-frame capsule of every live drop that moved since its last one (where a slot
+    is left: the models keep the last one free for it)."""
+    capacity = segments.shape[1]
+    for i in range(x.shape[0]):
+        if alive[i] and (x[i] != stamp_x[i] or y[i] != stamp_y[i]) and segment_count[i] < capacity:
+            emit(segments, i, segment_count[i], stamp_x[i], stamp_y[i], x[i], y[i], radius[i])
+            segment_count[i] += 1
+            stamp_x[i] = x[i]
+            stamp_y[i] = y[i]

@@ -10,32 +10,77 @@ static by the Furmidge retention F0 = k gamma w (cos theta_r - cos theta_a) (4.3
             at the predicted midpoint (exponential integrator: exact terminal speed, 2nd order)
 
 then the drop leaves a film and shrinks (4.5), sheds pearls above the critical capillary number
-(4.6) and lengthens along its heading (5). Merging, rain and drying run between substeps and
-frames (`dynamics.Simulation`). Every drop is independent within a substep, so the kernel is
-deterministic at any thread count. Surface-local frame as in `dynamics`: x along +u, y along +v.
+(4.6) and lengthens along its heading (5). Merging (4.8) runs between substeps, rain (4.9) and
+drying (4.11) between frames, in `PhysicalSimulation.step_frame`. Every drop is independent within a
+substep, so the kernel is deterministic at any thread count. Surface frame as in `sim.state`.
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
 
-from .fields import footprint_bumpiness, sample_scalar
-from .sampling import sample_normal
-from .trail import FASTMATH
+from ...geometry import AIR_DENSITY, WATER_DENSITY, cap_volume, contact_radius_from_mass, droplet_mass
+from ...io.simframes import Column
+from ..fields import dry_in_place, footprint_bumpiness, rain_arrivals
+from ..merging import merge_overlapping
+from ..sampling import sample_normal, sample_scalar
+from ..simulation import ModelSimulation, local_gravity, surface_axes
+from ..state import DropletState, initial_arrays
+from ..trail import FASTMATH, SEGMENT_FIELDS, close_segments, emit
 
-# Indices into the parameter vector handed to the kernel (one float64 array keeps the numba
-# signature short; `PhysicalParams.vector` builds it).
-(
-    P_WIDTH, P_HEIGHT, P_GX, P_GY, P_GZ, P_DT, P_GAMMA, P_ETA, P_BETA, P_RETENTION, P_WET_RETENTION,
-    P_FILM, P_CA_PEARL, P_PEARL_FRACTION, P_PEARL_SPACING, P_ATTRACT, P_CHANNEL, P_WX, P_WY,
-    P_GUST, P_GUST_OMEGA, P_GUST_PHASE, P_DRAG, P_HCAP, P_MASS_PER_A3, P_EMAX, P_A_MIN,
-    P_PINNING, P_WETTING, P_PEARLS, P_FOOTPRINT, P_AFFINITY_BUMP,
-) = range(32)
-N_PARAMS = 32
-AIR_DENSITY = 1.2  # kg / m^3
+
+class Params(NamedTuple):
+    """The kernel's constants, by name (numba passes a NamedTuple of floats as a typed record)."""
+
+    width: float
+    height: float
+    gx: float
+    gy: float
+    gz: float
+    dt: float
+    gamma: float
+    eta: float
+    beta: float
+    retention: float
+    wet_retention: float
+    film: float
+    ca_pearl: float
+    pearl_fraction: float
+    pearl_spacing: float
+    attract: float
+    channel: float
+    wx: float
+    wy: float
+    gust: float
+    gust_omega: float
+    gust_phase: float
+    drag: float
+    hcap: float
+    mass_per_a3: float
+    a_min: float
+    pinning: float
+    wetting: float
+    pearls: float
+    footprint: float
+    affinity_bump: float
+
+
+class PhysicalState(DropletState):
+    """The shared columns plus what this model carries per drop."""
+
+    COLUMNS = (
+        *DropletState.COLUMNS,
+        Column("parent", np.int64),  # the drop it merged into or was shed from, -1 for none
+        Column("elongation", np.float64),  # footprint length over width, >= 1
+        Column("hx", np.float64),  # unit heading, surface frame
+        Column("hy", np.float64),
+        Column("pearl_run", np.float64),  # metres slid since the last pearl
+    )
+
 # Rim samples for the trail attraction (a contact line split into this many arcs).
 RIM_SAMPLES = 8
 # A drop whose contact radius has shrunk below this has spread into its film: it is spent.
@@ -53,8 +98,8 @@ def _attraction(wetness, px, py, ux, uy, a, p) -> tuple[float, float]:
     """Wet ground under part of the contact line pulls it that way (4.7): the sum over the rim of
     wetness times the outward direction, each arc weighing gamma dcos ds. Only the part across
     the velocity: a sliding drop's own wet track behind it does not hold it back."""
-    width = p[P_WIDTH]
-    height = p[P_HEIGHT]
+    width = p.width
+    height = p.height
     ax = 0.0
     ay = 0.0
     for k in range(RIM_SAMPLES):
@@ -64,7 +109,7 @@ def _attraction(wetness, px, py, ux, uy, a, p) -> tuple[float, float]:
         wk = sample_scalar(wetness, (px + a * cx) / width, (py + a * cy) / height)
         ax += wk * cx
         ay += wk * cy
-    arc = p[P_GAMMA] * p[P_ATTRACT] * 2.0 * math.pi * a / RIM_SAMPLES
+    arc = p.gamma * p.attract * 2.0 * math.pi * a / RIM_SAMPLES
     ax *= arc
     ay *= arc
     speed2 = ux * ux + uy * uy
@@ -79,8 +124,8 @@ def _attraction(wetness, px, py, ux, uy, a, p) -> tuple[float, float]:
 def _wet_ahead(wetness, px, py, hx, hy, reach, p) -> float:
     """Mean wetness on the arc just ahead of the advancing contact line (heading and +-45 deg),
     beyond the drop's own wet spot: wet ground ahead is easier to advance on (4.7)."""
-    width = p[P_WIDTH]
-    height = p[P_HEIGHT]
+    width = p.width
+    height = p.height
     total = 0.0
     for k in range(3):
         c = math.cos((k - 1) * 0.25 * math.pi)
@@ -94,24 +139,24 @@ def _wet_ahead(wetness, px, py, hx, hy, reach, p) -> float:
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def _advance(px, py, ux, uy, m, a, dt, normals, p, wind2, wind_x, wind_y, extra_x, extra_y, retention):
     """One piece of a substep: (x, y, vx, vy) after dt seconds of the module header's equations."""
-    width = p[P_WIDTH]
-    height = p[P_HEIGHT]
-    gamma = p[P_GAMMA]
+    width = p.width
+    height = p.height
+    gamma = p.gamma
     w = 2.0 * a
     # The bump force is taken at the piece's predicted midpoint: second order in dt.
     um = (px + 0.5 * dt * ux) / width
     vm = (py + 0.5 * dt * uy) / height
     # Driving force: gravity (and wind) made tangent to the bump (eq. 2), then kept on the plane.
-    fx = m * p[P_GX] + p[P_DRAG] * (w * a * p[P_HCAP]) * wind2 * wind_x
-    fy = m * p[P_GY] + p[P_DRAG] * (w * a * p[P_HCAP]) * wind2 * wind_y
-    fz = m * p[P_GZ]
+    fx = m * p.gx + p.drag * (w * a * p.hcap) * wind2 * wind_x
+    fy = m * p.gy + p.drag * (w * a * p.hcap) * wind2 * wind_y
+    fz = m * p.gz
     nx, ny, nz = sample_normal(normals, um, vm)
     fn = fx * nx + fy * ny + fz * nz
     drive_x = fx - fn * nx
     drive_y = fy - fn * ny
-    if p[P_CHANNEL] > 0.0:  # -k gamma a grad(h), grad(h) = -(n_x, n_y) / n_z (4.12)
-        drive_x += p[P_CHANNEL] * gamma * a * nx / nz
-        drive_y += p[P_CHANNEL] * gamma * a * ny / nz
+    if p.channel > 0.0:  # -k gamma a grad(h), grad(h) = -(n_x, n_y) / n_z (4.12)
+        drive_x += p.channel * gamma * a * nx / nz
+        drive_y += p.channel * gamma * a * ny / nz
     drive_x += extra_x
     drive_y += extra_y
     # Velocity: static retention holds a drop the push cannot free (Coulomb: it stops, never
@@ -127,7 +172,7 @@ def _advance(px, py, ux, uy, m, a, dt, normals, p, wind2, wind_x, wind_y, extra_
         qx = px
         qy = py
     else:
-        c = p[P_BETA] * w * p[P_ETA]
+        c = p.beta * w * p.eta
         rate = c / m
         decay = math.exp(-rate * dt)
         sx = (drive_x - retention * tx / trial) / c  # the terminal velocity of this force
@@ -156,21 +201,21 @@ def physical_step(
 ) -> None:
     """One substep of every live drop, in place (see the module header for the equations).
 
-    segments (n, capacity, 5) and segment_count (n,): trail capsules as in `dynamics.advance_frame`;
+    segments (n, capacity, 5) and segment_count (n,): trail capsules as in `paper.advance_frame`;
     pearls (n, capacity, 3) rows (x, y, mass) and pearl_count (n,): pearls shed this frame;
     film (n,): mass each drop left behind this frame (kg); wetness, affinity: (rows, cols) maps;
-    p: the parameter vector (P_*); t: the time at the start of the substep, seconds.
+    p: the constants (`Params`); t: the time at the start of the substep, seconds.
     """
     n = x.shape[0]
-    width = p[P_WIDTH]
-    height = p[P_HEIGHT]
-    dt = p[P_DT]
-    gamma = p[P_GAMMA]
+    width = p.width
+    height = p.height
+    dt = p.dt
+    gamma = p.gamma
     seg_capacity = segments.shape[1]
     pearl_capacity = pearls.shape[1]
-    gust = 1.0 + p[P_GUST] * math.sin(p[P_GUST_OMEGA] * t + p[P_GUST_PHASE])
-    wind_x = p[P_WX] * gust
-    wind_y = p[P_WY] * gust
+    gust = 1.0 + p.gust * math.sin(p.gust_omega * t + p.gust_phase)
+    wind_x = p.wx * gust
+    wind_y = p.wy * gust
     wind2 = math.sqrt(wind_x * wind_x + wind_y * wind_y)
     # Beyond this distance from a stamped disc's contact line the trail map reads dry.
     texel = max(width / wetness.shape[1], height / wetness.shape[0])
@@ -188,16 +233,16 @@ def physical_step(
         v = py / height
         w = 2.0 * a  # contact width
         retention = 0.0
-        if p[P_PINNING] > 0.0:
+        if p.pinning > 0.0:
             factor = sample_scalar(affinity, u, v)
-            if p[P_FOOTPRINT] > 0.0 and p[P_AFFINITY_BUMP] > 0.0:
-                bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p[P_FOOTPRINT]))
-                factor *= 1.0 + p[P_AFFINITY_BUMP] * bump
-            retention = p[P_RETENTION] * gamma * w * factor
+            if p.footprint > 0.0 and p.affinity_bump > 0.0:
+                bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p.footprint))
+                factor *= 1.0 + p.affinity_bump * bump
+            retention = p.retention * gamma * w * factor
         # The bump map's force varies texel by texel: a substep is cut into pieces that each move
         # the drop at most one bump texel, so the result converges with the map, not with dt
         # (at 10 substeps a fast drop crosses several texels per substep).
-        reach_v = math.sqrt(ux * ux + uy * uy) + 2.0 * math.sqrt(p[P_GX] ** 2 + p[P_GY] ** 2 + p[P_GZ] ** 2) * dt
+        reach_v = math.sqrt(ux * ux + uy * uy) + 2.0 * math.sqrt(p.gx ** 2 + p.gy ** 2 + p.gz ** 2) * dt
         pieces = min(64, max(1, int(math.ceil(reach_v * dt / min(bump_texel, texel)))))
         heading_x = hx[i]
         heading_y = hy[i]
@@ -213,11 +258,11 @@ def physical_step(
                 heading_y = ty / moving
             pull_x = 0.0
             pull_y = 0.0
-            if p[P_ATTRACT] > 0.0:
+            if p.attract > 0.0:
                 pull_x, pull_y = _attraction(wetness, qx, qy, tx, ty, a, p)
             held = retention
-            if retention > 0.0 and p[P_WET_RETENTION] > 0.0:
-                held *= 1.0 - p[P_WET_RETENTION] * _wet_ahead(wetness, qx, qy, heading_x, heading_y, a + 1.5 * texel, p)
+            if retention > 0.0 and p.wet_retention > 0.0:
+                held *= 1.0 - p.wet_retention * _wet_ahead(wetness, qx, qy, heading_x, heading_y, a + 1.5 * texel, p)
             qx, qy, tx, ty = _advance(
                 qx, qy, tx, ty, m, a, h, normals, p, wind2, wind_x, wind_y, pull_x, pull_y, held
             )
@@ -230,22 +275,22 @@ def physical_step(
         if new_speed > 0.0:
             hx[i] = tx / new_speed
             hy[i] = ty / new_speed
-        capillary = p[P_ETA] * new_speed / gamma
-        elongation[i] = 1.0 + (ELONGATION_MAX - 1.0) * min(1.0, capillary / p[P_CA_PEARL])
+        capillary = p.eta * new_speed / gamma
+        elongation[i] = 1.0 + (ELONGATION_MAX - 1.0) * min(1.0, capillary / p.ca_pearl)
         # Wetting: the film left over the path (4.5).
-        if p[P_WETTING] > 0.0 and step > 0.0:
-            lost = min(m, p[P_FILM] * w * step)
+        if p.wetting > 0.0 and step > 0.0:
+            lost = min(m, p.film * w * step)
             m -= lost
             film[i] += lost
         # Pearls from the tail above the critical capillary number (4.6).
-        if p[P_PEARLS] > 0.0 and capillary > p[P_CA_PEARL]:
+        if p.pearls > 0.0 and capillary > p.ca_pearl:
             pearl_run[i] += step
-            if pearl_run[i] >= p[P_PEARL_SPACING] * a and pearl_count[i] < pearl_capacity:
-                shed = p[P_PEARL_FRACTION] * m
+            if pearl_run[i] >= p.pearl_spacing * a and pearl_count[i] < pearl_capacity:
+                shed = p.pearl_fraction * m
                 k = pearl_count[i]
                 # Left just behind the tail, clear of the drop's contact line (so it does not
                 # merge straight back): centre distance a + its own radius, and a hair more.
-                behind = 1.02 * (a + (shed / p[P_MASS_PER_A3]) ** (1.0 / 3.0))
+                behind = 1.02 * (a + (shed / p.mass_per_a3) ** (1.0 / 3.0))
                 pearls[i, k, 0] = qx - hx[i] * behind
                 pearls[i, k, 1] = qy - hy[i] * behind
                 pearls[i, k, 2] = shed
@@ -255,10 +300,10 @@ def physical_step(
         else:
             pearl_run[i] = 0.0
         mass[i] = m
-        a = (m / p[P_MASS_PER_A3]) ** (1.0 / 3.0) if m > 0.0 else 0.0
+        a = (m / p.mass_per_a3) ** (1.0 / 3.0) if m > 0.0 else 0.0
         radius[i] = a
         off = qx < 0.0 or qx > width or qy < 0.0 or qy > height
-        spent = a < p[P_A_MIN]
+        spent = a < p.a_min
         if spent:  # spread into its film
             film[i] += m
             mass[i] = 0.0
@@ -266,13 +311,9 @@ def physical_step(
         lx = stamp_x[i]
         ly = stamp_y[i]
         count = segment_count[i]
-        reach = max(a, p[P_A_MIN])
+        reach = max(a, p.a_min)
         if off or spent or ((qx - lx) ** 2 + (qy - ly) ** 2 >= reach * reach and count < seg_capacity - 1):
-            segments[i, count, 0] = lx
-            segments[i, count, 1] = ly
-            segments[i, count, 2] = qx
-            segments[i, count, 3] = qy
-            segments[i, count, 4] = reach
+            emit(segments, i, count, lx, ly, qx, qy, reach)
             segment_count[i] = count + 1
             stamp_x[i] = qx
             stamp_y[i] = qy
@@ -280,55 +321,32 @@ def physical_step(
             alive[i] = False
 
 
-def close_segments(x, y, radius, alive, stamp_x, stamp_y, segments, segment_count) -> None:
-    """The end-of-frame capsule of every live drop that moved since its last one."""
-    moved = np.flatnonzero(alive & ((x != stamp_x) | (y != stamp_y)) & (segment_count < segments.shape[1]))
-    segments[moved, segment_count[moved]] = np.stack(
-        [stamp_x[moved], stamp_y[moved], x[moved], y[moved], radius[moved]], axis=-1
-    )
-    segment_count[moved] += 1
-    stamp_x[moved], stamp_y[moved] = x[moved], y[moved]
-
-
 # --- the simulation of a shot under this model ---------------------------------------------------
 
 
-class PhysicalSimulation:
+class PhysicalSimulation(ModelSimulation):
     """A shot's drops, trail and water budget under `model = "physical"`, a frame at a time.
 
-    Same interface as `dynamics.Simulation` (step_frame, frame_arrays, wetness, time). Between
-    substeps overlapping drops merge (4.8); between frames pearls and rain join as new drops with
-    new ids (4.6, 4.9) and the trail dries (4.11). `water_left` (kg) is the film left behind,
-    `water_gone` (kg) what ran off the surface: drops + water_left + water_gone = water_in.
+    Between substeps overlapping drops merge (4.8); between frames pearls and rain join as new
+    drops with new ids (4.6, 4.9) and the trail dries (4.11). `water_left` (kg) is the film left
+    behind, `water_gone` (kg) what ran off the surface: drops + water_left + water_gone = water_in.
     """
 
-    def __init__(self, shot, surface):
-        from ..geometry import cap_volume, droplet_mass, surface_frame
-        from .dynamics import initial_droplets
-        from .trail import trail_shape
+    model = "physical"
 
-        self.shot = shot
+    def __init__(self, shot, surface):
+        super().__init__(shot, surface)
         phys = shot.physics
-        self.frame = 1
-        self.width, self.height = shot.surface.size
-        self._normals = np.ascontiguousarray(surface.normals)
-        self.wetness = np.zeros(trail_shape(shot.surface.size, shot.trail.resolution), dtype=np.float32)
         rng = np.random.default_rng(shot.shot.seed)
-        s = initial_droplets(shot, rng)
+        base = initial_arrays(shot, rng)
         self._theta = shot.droplets.contact_angle
-        self.state = s
-        n = len(s.id)
-        self.parent = np.full(n, -1, np.int64)
-        self.elongation = np.ones(n)
-        x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
-        g = np.asarray(phys.gravity, dtype=np.float64)
-        down = np.array([g @ x_axis, g @ v_axis])
+        n = len(base["id"])
+        x_axis, v_axis, normal = surface_axes(shot.surface.tilt)
+        gravity = local_gravity(shot)
+        down = np.array(gravity[:2])
         down = down / np.linalg.norm(down) if np.linalg.norm(down) > 0 else np.array([0.0, -1.0])
         self._down = down
-        self.hx = np.full(n, down[0])
-        self.hy = np.full(n, down[1])
-        self.pearl_run = np.zeros(n)
-        self._axes = (x_axis, v_axis)
+        self.state = PhysicalState(**base, **self._new_columns(np.full(n, -1, np.int64)))
         self._rain_rng = np.random.default_rng([shot.shot.seed, 4_9])  # rain: a stream of its own
         self.next_id = n
         if shot.rain.beads:  # static beads, scattered over the whole surface
@@ -338,49 +356,58 @@ class PhysicalSimulation:
             radius = rng.uniform(lo, hi, shot.rain.beads)
             self._add(bx, by, droplet_mass(radius, self._theta), np.full(len(bx), -1, np.int64))
         s = self.state
-        n = len(s.id)
         self.water_in = float(np.sum(s.mass))
         self.water_left = 0.0
         self.water_gone = 0.0
-        self._retired: dict[str, np.ndarray] | None = None
         theta_a, theta_r = phys.angles()
         theta = math.radians(self._theta)
         wind = np.asarray(phys.wind, dtype=np.float64)
-        params = np.zeros(N_PARAMS)
-        params[[P_WIDTH, P_HEIGHT]] = self.width, self.height
-        params[[P_GX, P_GY, P_GZ]] = g @ x_axis, g @ v_axis, g @ normal
-        params[P_DT] = shot.dt
-        params[P_GAMMA] = phys.surface_tension
-        params[P_ETA] = phys.viscosity
-        params[P_BETA] = phys.resolved("friction_beta")
-        params[P_RETENTION] = phys.retention_k * (math.cos(math.radians(theta_r)) - math.cos(math.radians(theta_a)))
-        params[P_WET_RETENTION] = phys.wet_retention
-        params[P_FILM] = 1000.0 * phys.resolved("film_thickness")
-        params[P_CA_PEARL] = phys.pearl_capillary
-        params[P_PEARL_FRACTION] = phys.pearl_fraction
-        params[P_PEARL_SPACING] = phys.pearl_spacing
-        params[P_ATTRACT] = phys.trail_attraction
-        params[P_CHANNEL] = phys.channelling
-        params[[P_WX, P_WY]] = wind @ x_axis, wind @ v_axis
-        params[P_GUST] = phys.wind_gust
-        params[P_GUST_OMEGA] = 2.0 * math.pi / phys.wind_gust_period
-        params[P_GUST_PHASE] = np.random.default_rng([shot.shot.seed, 4_10]).uniform(0, 2 * math.pi)
-        params[P_DRAG] = 0.5 * AIR_DENSITY * phys.drag_coefficient
-        params[P_HCAP] = (1.0 - math.cos(theta)) / math.sin(theta)
-        params[P_MASS_PER_A3] = 1000.0 * float(cap_volume(1.0, self._theta))
-        params[P_A_MIN] = SPENT_RADIUS
-        params[P_PINNING] = float(phys.pinning)
-        params[P_WETTING] = float(phys.wetting)
-        params[P_PEARLS] = float(phys.pearls)
-        params[P_FOOTPRINT] = float(phys.footprint_samples)
-        params[P_AFFINITY_BUMP] = phys.affinity_bump if phys.footprint_samples else 0.0
-        self.params = params
+        self.params = Params(
+            width=float(self.width),
+            height=float(self.height),
+            gx=gravity[0],
+            gy=gravity[1],
+            gz=gravity[2],
+            dt=float(shot.dt),
+            gamma=float(phys.surface_tension),
+            eta=float(phys.viscosity),
+            beta=float(phys.resolved("friction_beta")),
+            retention=float(phys.retention_k * (math.cos(math.radians(theta_r)) - math.cos(math.radians(theta_a)))),
+            wet_retention=float(phys.wet_retention),
+            film=float(WATER_DENSITY * phys.resolved("film_thickness")),
+            ca_pearl=float(phys.pearl_capillary),
+            pearl_fraction=float(phys.pearl_fraction),
+            pearl_spacing=float(phys.pearl_spacing),
+            attract=float(phys.trail_attraction),
+            channel=float(phys.channelling),
+            wx=float(wind @ x_axis),
+            wy=float(wind @ v_axis),
+            gust=float(phys.wind_gust),
+            gust_omega=float(2.0 * math.pi / phys.wind_gust_period),
+            gust_phase=float(np.random.default_rng([shot.shot.seed, 4_10]).uniform(0, 2 * math.pi)),
+            drag=float(0.5 * AIR_DENSITY * phys.drag_coefficient),
+            hcap=float((1.0 - math.cos(theta)) / math.sin(theta)),
+            mass_per_a3=float(WATER_DENSITY * float(cap_volume(1.0, self._theta))),
+            a_min=float(SPENT_RADIUS),
+            pinning=float(phys.pinning),
+            wetting=float(phys.wetting),
+            pearls=float(phys.pearls),
+            footprint=float(phys.footprint_samples),
+            affinity_bump=float(phys.affinity_bump if phys.footprint_samples else 0.0),
+        )
         self.affinity = self._affinity_field(surface)
-        spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
-        self._stamp(spots, np.ones(n, dtype=np.int64))
+        self._stamp_spots(s.x, s.y, s.radius)
+
+    def _new_columns(self, parent: np.ndarray) -> dict[str, np.ndarray]:
+        """This model's columns of drops that appear at rest: round, heading down the slope."""
+        k = len(parent)
+        return dict(
+            parent=parent, elongation=np.ones(k), hx=np.full(k, self._down[0]), hy=np.full(k, self._down[1]),
+            pearl_run=np.zeros(k),
+        )
 
     def _affinity_field(self, surface) -> np.ndarray:
-        from . import fields
+        from .. import fields
 
         phys = self.shot.physics
         shape = surface.normals.shape[:2]  # affinity is sampled by uv, at the bump map's resolution
@@ -394,54 +421,37 @@ class PhysicalSimulation:
             maps.append(fields.image_affinity(phys.affinity_map, shape))
         return np.ascontiguousarray(fields.combine_affinity(*maps), dtype=np.float64)
 
-    @property
-    def time(self) -> float:
-        return (self.frame - 1) / self.shot.shot.fps
-
-    def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
-        from .trail import stamp_capsules
-
-        stamp_capsules(self.wetness, segments, counts, self.width, self.height, numba.get_num_threads())
-
     def step_frame(self) -> int:
         """Advance to the next frame; returns the number of drop-substeps computed."""
-        from ..geometry import droplet_mass
-        from .fields import dry_in_place, rain_arrivals
-        from .merging import merge_overlapping
-        from .trail import SEGMENT_FIELDS
-
         shot, s, p = self.shot, self.state, self.params
-        n = len(s.id)
+        n = len(s)
         substeps = shot.shot.substeps
         segments = np.empty((n, substeps + 2, SEGMENT_FIELDS))
         segment_count = np.zeros(n, np.int64)
         pearls = np.empty((n, substeps, 3))
         pearl_count = np.zeros(n, np.int64)
         film = np.zeros(n)
-        parent_before = self.parent.copy()
+        parent_before = s.parent.copy()
         for k in range(substeps):
             physical_step(
-                s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, self.hx, self.hy, self.elongation,
-                self.pearl_run, s.stamp_x, s.stamp_y, segments, segment_count, pearls, pearl_count, film,
+                s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.hx, s.hy, s.elongation,
+                s.pearl_run, s.stamp_x, s.stamp_y, segments, segment_count, pearls, pearl_count, film,
                 self._normals, self.wetness, self.affinity, p, self.time + k * shot.dt,
             )
             if shot.physics.merging:
-                merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, self.parent,
-                                  self._theta, 1000.0)
+                merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.parent,
+                                  self._theta, WATER_DENSITY)
         close_segments(s.x, s.y, s.radius, s.alive, s.stamp_x, s.stamp_y, segments, segment_count)
         if shot.trail.drying_time is not None:
             dry_in_place(self.wetness, 1.0 / shot.shot.fps, shot.trail.drying_time)
         self._stamp(segments, segment_count)
         self.water_left += float(np.sum(film))
         gone = ~s.alive
-        absorbed = gone & (self.parent != parent_before)
+        absorbed = gone & (s.parent != parent_before)
         ran_off = gone & ~absorbed
         self.water_gone += float(np.sum(s.mass[ran_off]))
-        self._retired = self._rows(gone)
-        keep = s.alive
-        self.state = s.select(keep)
-        self.parent, self.elongation = self.parent[keep], self.elongation[keep]
-        self.hx, self.hy, self.pearl_run = self.hx[keep], self.hy[keep], self.pearl_run[keep]
+        self.retired = s.select(gone)
+        self.state = s.select(s.alive)
         # Pearls (from the drops' tails) and rain join as new drops, at rest, with new ids.
         owners = np.repeat(np.arange(n), pearl_count)
         rows = np.concatenate([pearls[i, : pearl_count[i]] for i in range(n)]) if len(owners) else np.empty((0, 3))
@@ -453,66 +463,36 @@ class PhysicalSimulation:
             mass = droplet_mass(ra, self._theta)
             self.water_in += float(np.sum(mass))
             self._add(rx, ry, mass, np.full(len(rx), -1, np.int64))
-            spots = np.stack([rx, ry, rx, ry, ra], axis=-1)[:, None, :]
-            self._stamp(spots, np.ones(len(rx), dtype=np.int64))
+            self._stamp_spots(rx, ry, ra)
         self.frame += 1
         return n * substeps
 
     def _add(self, x, y, mass, parent) -> None:
-        """New drops at rest (pearls, rain), with the next ids."""
-        from ..geometry import contact_radius_from_mass
-        from .dynamics import DropletState
-
+        """New drops at rest (pearls, rain, beads), with the next ids."""
         k = len(x)
         if not k:
             return
-        radius = contact_radius_from_mass(mass, self._theta)
+        x, y, mass = np.asarray(x, float), np.asarray(y, float), np.asarray(mass, float)
         zeros = np.zeros(k)
-        new = DropletState(
-            id=np.arange(self.next_id, self.next_id + k, dtype=np.int64), x=np.asarray(x, float),
-            y=np.asarray(y, float), vx=zeros.copy(), vy=zeros.copy(), radius=radius, mass=np.asarray(mass, float),
-            alive=np.ones(k, bool), stamp_x=np.asarray(x, float).copy(), stamp_y=np.asarray(y, float).copy(),
+        new = PhysicalState(
+            id=np.arange(self.next_id, self.next_id + k, dtype=np.int64), x=x, y=y, vx=zeros.copy(),
+            vy=zeros.copy(), radius=contact_radius_from_mass(mass, self._theta), mass=mass, alive=np.ones(k, bool),
+            stamp_x=x.copy(), stamp_y=y.copy(), **self._new_columns(np.asarray(parent, np.int64)),
         )
         self.next_id += k
-        s = self.state
-        self.state = type(s)(**{f: np.concatenate([getattr(s, f), getattr(new, f)]) for f in vars(s)})
-        self.parent = np.concatenate([self.parent, parent])
-        self.elongation = np.concatenate([self.elongation, np.ones(k)])
-        self.hx = np.concatenate([self.hx, np.full(k, self._down[0])])
-        self.hy = np.concatenate([self.hy, np.full(k, self._down[1])])
-        self.pearl_run = np.concatenate([self.pearl_run, np.zeros(k)])
-
-    def _rows(self, which: np.ndarray) -> dict[str, np.ndarray]:
-        s = self.state
-        return {
-            "id": s.id[which], "x": s.x[which], "y": s.y[which], "vx": s.vx[which], "vy": s.vy[which],
-            "radius": s.radius[which], "mass": s.mass[which], "alive": s.alive[which],
-            "parent": self.parent[which], "elongation": self.elongation[which],
-            "hx": self.hx[which], "hy": self.hy[which],
-        }
+        self.state = self.state.append(new)
 
     def drop_mass(self) -> float:
         """Water in the live drops, kg."""
         return float(np.sum(self.state.mass))
 
-    def frame_arrays(self) -> dict[str, np.ndarray]:
-        """This frame's drop table (model.md 7) with shape and lineage: live drops, then those that
-        just left (ran off, merged into another, or spread into their film)."""
-        from ..geometry import surface_point
-
-        live = self._rows(np.ones(len(self.state.id), bool))
-        rows = live if self._retired is None else {k: np.concatenate([live[k], self._retired[k]]) for k in live}
-        x_axis, v_axis = self._axes
-        uv = np.stack([rows["x"] / self.width, rows["y"] / self.height], axis=-1)
+    def extra_columns(self, rows, x_axis, v_axis) -> dict[str, np.ndarray]:
+        """Shape and lineage: elongation, heading (world) and parent of each drop."""
         return {
-            "id": rows["id"],
-            "uv": uv,
-            "position": surface_point(self.shot.surface, uv),
-            "velocity": rows["vx"][:, None] * x_axis + rows["vy"][:, None] * v_axis,
-            "radius": rows["radius"],
-            "mass": rows["mass"],
-            "alive": rows["alive"],
-            "elongation": rows["elongation"],
-            "heading": rows["hx"][:, None] * x_axis + rows["hy"][:, None] * v_axis,
-            "parent": rows["parent"],
+            "elongation": rows.elongation,
+            "heading": rows.hx[:, None] * x_axis + rows.hy[:, None] * v_axis,
+            "parent": rows.parent,
         }
+
+
+SIMULATION = PhysicalSimulation

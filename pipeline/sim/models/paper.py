@@ -1,4 +1,4 @@
-"""The simulation stage: droplets steered by the bump map's normals (Jonsson & Hast 2002, sec. 3).
+"""`model = "jonsson-hast"`: droplets steered by the bump map's normals (Jonsson & Hast 2002, sec. 3).
 
 Per substep of fixed physical length dt, for every droplet (model.md section 3):
     f_ext = m g;  d = f_ext - (N . f_ext) N  (eq. 2);  a = ((|d| - alpha) / m) d^  (eq. 5)
@@ -22,26 +22,18 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from ..config import Shot
-from ..geometry import droplet_mass, surface_frame, surface_point
-from .sampling import bilinear_normal
-from .surface import Surface
-from .trail import FASTMATH, SEGMENT_FIELDS, stamp_capsules, trail_shape
+from ...config import Shot
+from ..sampling import bilinear_normal, sample_normals
+from ..simulation import ModelSimulation, local_gravity
+from ..state import DropletState, initial_droplets
+from ..surface import Surface
+from ..trail import FASTMATH, SEGMENT_FIELDS, close_segments, emit
 
 # OpenMP's threads wake fastest between the two short parallel kernels of a frame (measured
 # here: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first it finds.
 numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
 
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def gram_schmidt(
-    fx: float, fy: float, fz: float, nx: float, ny: float, nz: float
-) -> tuple[float, float, float]:
-    """d = f - (N . f) N (eq. 2) for a unit N: the part of the external force tangent to the bump."""
-    fn = fx * nx + fy * ny + fz * nz
-    return fx - fn * nx, fy - fn * ny, fz - fn * nz
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -106,9 +98,9 @@ def advance_frame(
 
     The trail is collected, not stamped, here: a droplet emits a capsule segment from where it
     was last stamped whenever it has moved its contact radius a (a capsule covers a straight
-    path exactly; over a chord of length a the path's curvature is far below a texel), when it
-    leaves the surface, and at the end of the frame. segments: (n, capacity, 5) output rows
-    (x0, y0, x1, y1, a); segment_count: (n,) output.
+    path exactly; over a chord of length a the path's curvature is far below a texel) and when it
+    leaves the surface; `trail.close_segments` adds the end-of-frame one. segments:
+    (n, capacity, 5) output rows (x0, y0, x1, y1, a); segment_count: (n,) output.
     """
     n = x.shape[0]
     capacity = segments.shape[1]
@@ -139,25 +131,11 @@ def advance_frame(
                 count = segment_count[i]
                 # The last slot is kept for the end-of-frame segment.
                 if off or ((px - lx) ** 2 + (py - ly) ** 2 >= a * a and count < capacity - 1):
-                    _emit(segments, i, count, lx, ly, px, py, a)
+                    emit(segments, i, count, lx, ly, px, py, a)
                     segment_count[i] = count + 1
                     stamp_x[i], stamp_y[i] = px, py
                 if off:
                     alive[i] = False
-        for i in range(lo, hi):
-            if alive[i] and (x[i] != stamp_x[i] or y[i] != stamp_y[i]):
-                _emit(segments, i, segment_count[i], stamp_x[i], stamp_y[i], x[i], y[i], radius[i])
-                segment_count[i] += 1
-                stamp_x[i], stamp_y[i] = x[i], y[i]
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _emit(segments, i, k, x0, y0, x1, y1, a) -> None:
-    segments[i, k, 0] = x0
-    segments[i, k, 1] = y0
-    segments[i, k, 2] = x1
-    segments[i, k, 3] = y1
-    segments[i, k, 4] = a
 
 
 # --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
@@ -168,33 +146,13 @@ def gram_schmidt_direction(force: np.ndarray, normal: np.ndarray) -> np.ndarray:
     return force - np.sum(normal * force, axis=-1, keepdims=True) * normal
 
 
-def sample_normals_numpy(normals: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectorised `sample_normal`: (n, 3) unit normals at arrays u, v."""
-    rows, cols = normals.shape[:2]
-    fx = np.clip(u * cols - 0.5, 0.0, cols - 1.0)
-    fy = np.clip((1.0 - v) * rows - 0.5, 0.0, rows - 1.0)
-    c0 = fx.astype(np.int64)
-    r0 = fy.astype(np.int64)
-    c1 = np.minimum(c0 + 1, cols - 1)
-    r1 = np.minimum(r0 + 1, rows - 1)
-    tx = (fx - c0)[:, None]
-    ty = (fy - r0)[:, None]
-    n = (
-        (1 - tx) * (1 - ty) * normals[r0, c0]
-        + tx * (1 - ty) * normals[r0, c1]
-        + (1 - tx) * ty * normals[r1, c0]
-        + tx * ty * normals[r1, c1]
-    )
-    return n / np.linalg.norm(n, axis=-1, keepdims=True)
-
-
 def reference_substep(state: DropletState, dyn: Dynamics, normals: np.ndarray) -> None:
     """One substep of all live droplets in plain numpy, in place (no trail)."""
     live = state.alive
     p = np.stack([state.x[live], state.y[live]], axis=-1)
     vel = np.stack([state.vx[live], state.vy[live]], axis=-1)
     m = state.mass[live][:, None]
-    n = sample_normals_numpy(normals, p[:, 0] / dyn.width, p[:, 1] / dyn.height)
+    n = sample_normals(normals, p[:, 0] / dyn.width, p[:, 1] / dyn.height)
     d = gram_schmidt_direction(m * np.asarray(dyn.gravity_local), n)
     drive = np.linalg.norm(d, axis=-1, keepdims=True)
     net = drive - dyn.affinity
@@ -233,12 +191,10 @@ class Dynamics:
 
     @staticmethod
     def from_shot(shot: Shot) -> Dynamics:
-        x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(shot.surface.tilt))
-        g = np.asarray(shot.physics.gravity)
         return Dynamics(
             width=shot.surface.size[0],
             height=shot.surface.size[1],
-            gravity_local=(float(g @ x_axis), float(g @ v_axis), float(g @ normal)),
+            gravity_local=local_gravity(shot),
             affinity=shot.physics.affinity,
             max_speed=shot.physics.max_speed,
             bump_epsilon=shot.physics.bump_epsilon,
@@ -247,89 +203,29 @@ class Dynamics:
         )
 
 
-@dataclass
-class DropletState:
-    """Structure-of-arrays state of n droplets, surface frame, SI units; each array (n,)."""
+class Simulation(ModelSimulation):
+    """A shot's droplets and trail under the paper's model, advanced one frame at a time."""
 
-    id: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    vx: np.ndarray
-    vy: np.ndarray
-    radius: np.ndarray
-    """Contact radius a, metres."""
-    mass: np.ndarray
-    alive: np.ndarray
-    stamp_x: np.ndarray
-    """Where the trail was last stamped up to."""
-    stamp_y: np.ndarray
-
-    def select(self, keep: np.ndarray) -> DropletState:
-        return DropletState(**{k: v[keep] for k, v in vars(self).items()})
-
-
-def initial_droplets(shot: Shot, rng: np.random.Generator) -> DropletState:
-    """Droplets at rest, uniformly placed in the shot's start region with uniform contact radii."""
-    n = shot.droplets.count
-    (u0, u1), (v0, v1) = shot.droplets.region
-    width, height = shot.surface.size
-    x = rng.uniform(u0, u1, n) * width
-    y = rng.uniform(v0, v1, n) * height
-    radius = rng.uniform(shot.droplets.radius[0], shot.droplets.radius[1], n)
-    # Number droplets top to bottom, left to right: neighbours in memory are neighbours on the
-    # surface, so the kernels' normal-map reads and trail writes stay cache-friendly.
-    order = np.lexsort((x, -y))
-    x, y, radius = x[order], y[order], radius[order]
-    zeros = np.zeros(n)
-    return DropletState(
-        id=np.arange(n, dtype=np.int64), x=x, y=y, vx=zeros.copy(), vy=zeros.copy(), radius=radius,
-        mass=droplet_mass(radius, shot.droplets.contact_angle), alive=np.ones(n, dtype=bool),
-        stamp_x=x.copy(), stamp_y=y.copy(),
-    )
-
-
-class Simulation:
-    """A shot's droplets and trail, advanced one frame at a time.
-
-    Frame 1 is the initial state (t = 0); frame f shows t = (f - 1) / fps.
-    """
+    model = "jonsson-hast"
 
     def __init__(self, shot: Shot, surface: Surface):
-        if shot.physics.model != "jonsson-hast":
-            raise ValueError(f"Simulation runs the paper's model, not {shot.physics.model!r}: use make_simulation")
-        self.shot = shot
-        self.surface = surface
+        super().__init__(shot, surface)
         self.dynamics = Dynamics.from_shot(shot)
         self.state = initial_droplets(shot, np.random.default_rng(shot.shot.seed))
-        self.frame = 1
-        self.wetness = np.zeros(trail_shape(shot.surface.size, shot.trail.resolution), dtype=np.float32)
-        self._normals = np.ascontiguousarray(surface.normals)
         # A droplet moves at most max_speed / fps per frame, so this many spacing-triggered
         # segments (plus the end-of-frame one) always fit.
         travel = shot.physics.max_speed / shot.shot.fps
         spacing = shot.droplets.radius[0]
         self._capacity = int(min(shot.shot.substeps, math.ceil(travel / spacing))) + 2
-        self._nobody = self.state.select(np.zeros(len(self.state.id), dtype=bool))
-        self._retired = self._nobody
-        self._segments = np.empty((len(self.state.id), self._capacity, SEGMENT_FIELDS))
-        self._counts = np.zeros(len(self.state.id), dtype=np.int64)
+        self._segments = np.empty((len(self.state), self._capacity, SEGMENT_FIELDS))
+        self._counts = np.zeros(len(self.state), dtype=np.int64)
         s = self.state
-        # The wet spot under each droplet where it starts.
-        spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
-        self._stamp(spots, np.ones(len(s.id), dtype=np.int64))
-
-    @property
-    def time(self) -> float:
-        return (self.frame - 1) / self.shot.shot.fps
-
-    def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
-        w, h = self.shot.surface.size
-        stamp_capsules(self.wetness, segments, counts, w, h, numba.get_num_threads())
+        self._stamp_spots(s.x, s.y, s.radius)
 
     def step_frame(self) -> int:
         """Advance to the next frame; returns the number of droplet-substeps computed."""
         s, dyn = self.state, self.dynamics
-        n = len(s.id)
+        n = len(s)
         work = n * self.shot.shot.substeps  # the state holds live droplets only
         if self._segments.shape[0] < n:
             self._segments = np.empty((n, self._capacity, SEGMENT_FIELDS))
@@ -341,33 +237,16 @@ class Simulation:
             dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
             dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps, segments, counts,
         )
+        close_segments(s.x, s.y, s.radius, s.alive, s.stamp_x, s.stamp_y, segments, counts)
         self._stamp(segments, counts)
         # Droplets that left this frame are reported once (alive = False), then dropped.
         if s.alive.all():
-            self._retired = self._nobody
+            self.retired = None
         else:
-            self._retired = s.select(~s.alive)
+            self.retired = s.select(~s.alive)
             self.state = s.select(s.alive)
         self.frame += 1
         return work
 
-    def frame_arrays(self) -> dict[str, np.ndarray]:
-        """This frame's droplet table (model.md section 7), live droplets then those that just left."""
-        s = self.state
-        r = self._retired
-        x_axis, v_axis, normal = (np.asarray(a) for a in surface_frame(self.shot.surface.tilt))
-        width, height = self.shot.surface.size
-        x = np.concatenate([s.x, r.x])
-        y = np.concatenate([s.y, r.y])
-        vx = np.concatenate([s.vx, r.vx])
-        vy = np.concatenate([s.vy, r.vy])
-        position = surface_point(self.shot.surface, np.stack([x / width, y / height], axis=-1))
-        return {
-            "id": np.concatenate([s.id, r.id]),
-            "uv": np.stack([x / width, y / height], axis=-1),
-            "position": position,
-            "velocity": vx[:, None] * x_axis + vy[:, None] * v_axis,
-            "radius": np.concatenate([s.radius, r.radius]),
-            "mass": np.concatenate([s.mass, r.mass]),
-            "alive": np.concatenate([s.alive, r.alive]),
-        }
+
+SIMULATION = Simulation
