@@ -15,8 +15,8 @@ from collections.abc import Callable
 import numpy as np
 
 from ..config import Shot
-from ..sim.dynamics import Simulation, reference_substep
-from ..sim.physical import PhysicalSimulation
+from ..sim.models.paper import Simulation, reference_substep
+from ..sim.models.physical import PhysicalSimulation
 from ..sim.surface import build_surface
 
 BENCH_COUNTS = (100, 10_000, 100_000)

@@ -75,7 +75,9 @@ class ModelSimulation:
     def frame_arrays(self) -> dict[str, np.ndarray]:
         """This frame's droplet table (model.md section 7, `io.simframes.FRAME_COLUMNS`): live drops,
         then those that just left."""
-        rows = self.state if self.retired is None else self.state.append(self.retired)
+        # Appended, so copied: the table must not change when the state is stepped in place.
+        none = self.state.select(np.zeros(len(self.state), dtype=bool))
+        rows = self.state.append(self.retired if self.retired is not None else none)
         x_axis, v_axis, _ = surface_axes(self.shot.surface.tilt)
         uv = np.stack([rows.x / self.width, rows.y / self.height], axis=-1)
         return {

@@ -16,7 +16,7 @@ import pytest
 from pipeline.config import Shot, parse_shot
 from pipeline.geometry import surface_frame
 from pipeline.io.simframes import ShotPaths, write_droplets, write_surface_maps, write_trail
-from pipeline.sim.dynamics import sample_normals_numpy
+from pipeline.sim.sampling import sample_normals as sample_normals_numpy
 from pipeline.sim.surface import Surface, build_surface, decode_normals, encode_normals, tangent_normals
 
 RES = (96, 54)

@@ -13,13 +13,8 @@ import pytest
 
 from pipeline.config import Shot, parse_shot
 from pipeline.geometry import droplet_mass, surface_frame
-from pipeline.sim.dynamics import (
-    Simulation,
-    gram_schmidt,
-    gram_schmidt_direction,
-    reference_substep,
-    sample_normals_numpy,
-)
+from pipeline.sim.models.paper import Simulation, gram_schmidt_direction, reference_substep
+from pipeline.sim.sampling import sample_normals
 from pipeline.sim.surface import build_surface
 
 G = 9.81
@@ -60,8 +55,6 @@ def test_gram_schmidt_direction_is_orthogonal_to_the_normal():
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     d = gram_schmidt_direction(force, normal)
     assert np.abs(np.sum(d * normal, axis=1)).max() < 1e-12
-    for f, n, expected in zip(force[:20], normal[:20], d[:20]):
-        assert np.allclose(gram_schmidt(*f, *n), expected, atol=1e-14)
     # Nothing is lost that is not along N: d + (N . f) N == f.
     assert np.allclose(d + np.sum(normal * force, axis=1, keepdims=True) * normal, force)
 
@@ -290,7 +283,7 @@ def test_sine_normals_match_the_analytic_slope():
     u = (np.arange(cols) + 0.5) / cols
     # Luminance 0.5 + 0.3 sin(2 pi x / P), so h = 0.3 bump sin(...) and dh/dx is its derivative.
     slope = 0.3 * bump * 2 * np.pi / period * np.cos(2 * np.pi * u * width / period)
-    n = sample_normals_numpy(surface.normals, u, np.full(cols, 0.5))
+    n = sample_normals(surface.normals, u, np.full(cols, 0.5))
     # Central differences of a sampled sine: relative error ~ (2 pi dx / P)^2 / 6.
     assert np.allclose(-n[:, 0] / n[:, 2], slope, atol=0.02 * np.abs(slope).max())
     assert np.abs(n[:, 1]).max() < 1e-6

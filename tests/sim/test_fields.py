@@ -21,9 +21,8 @@ from pipeline.sim.fields import (
     image_affinity,
     noise_affinity,
     rain_arrivals,
-    sample_scalar,
-    scalar_gradient,
 )
+from pipeline.sim.sampling import sample_scalar
 from pipeline.sim.surface import tangent_normals
 
 # --- rain ------------------------------------------------------------------------------------
@@ -284,20 +283,13 @@ def test_sample_scalar_hits_texel_centres_and_interpolates():
     assert sample_scalar(field, 1.3, -0.5) == field[5, 8]
 
 
-@pytest.mark.parametrize("width, height", [(1.0, 1.0), (0.5, 2.0)])
-def test_scalar_gradient_of_ramps_in_units_per_metre(width, height):
+def test_sample_scalar_reproduces_ramps_between_texel_centres():
+    """Bilinear interpolation is exact on a linear field inside the outermost texel centres (the
+    closed form h = c u + d v), and the clamp makes it flat beyond them."""
     rows, cols = 20, 30
     u, v = _centres(rows, cols)
-    c = 0.7
-    ramp_u = np.ascontiguousarray(c * u)  # h = c u  ->  dh/dx = c / width
-    ramp_v = np.ascontiguousarray(c * v)  # h = c v (high at row 0) -> dh/dy = +c / height
+    ramp = np.ascontiguousarray(0.7 * u - 0.3 * v)
     for pu, pv in [(0.5, 0.5), (0.23, 0.71), (0.8, 0.15)]:
-        gx, gy = scalar_gradient(ramp_u, pu, pv, width, height)
-        assert gx == pytest.approx(c / width, rel=1e-9)
-        assert gy == pytest.approx(0.0, abs=1e-9)
-        gx, gy = scalar_gradient(ramp_v, pu, pv, width, height)
-        assert gx == pytest.approx(0.0, abs=1e-9)
-        assert gy == pytest.approx(c / height, rel=1e-9)
-    # A ramp falling in v (rising down the rows) has a negative d/dy.
-    gx, gy = scalar_gradient(np.ascontiguousarray(-ramp_v), 0.5, 0.5, width, height)
-    assert gy == pytest.approx(-c / height, rel=1e-9)
+        assert sample_scalar(ramp, pu, pv) == pytest.approx(0.7 * pu - 0.3 * pv, abs=1e-12)
+    edge = 0.5 / cols
+    assert sample_scalar(ramp, 0.0, 0.5) == pytest.approx(sample_scalar(ramp, edge, 0.5), abs=1e-15)

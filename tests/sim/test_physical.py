@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.config import Shot, parse_shot
 from pipeline.geometry import contact_radius_from_mass, droplet_mass
-from pipeline.sim.physical import PhysicalSimulation
+from pipeline.sim.models.physical import PhysicalSimulation
 from pipeline.sim.surface import build_surface
 
 G = 9.81
