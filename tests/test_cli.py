@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from pipeline.config import Shot, load_shot
+from pipeline.config import Shot, ShotError, key_owners, load_shot, parse_shot
 from pipeline.io.images import read_exr
 from pipeline.io.simframes import DROPLET_FIELDS, read_droplets, read_trail
 
@@ -86,6 +86,74 @@ def test_bad_shot_is_rejected_with_file_key_reason_and_exit_2(tmp_path, capsys, 
         assert str(shot) in err and key in err and reason in err, err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.png", "shot.toml"]
+
+
+def _model_keys() -> list[tuple[str, str, str, str]]:
+    """(section, key, the model that alone reads it, another model) for every such key."""
+    from pipeline.sim.models import CONFIGS
+
+    cases = []
+    for name, config in CONFIGS.items():
+        others = [other for other in CONFIGS if other != name]
+        sections = {"physics": list(config.model_fields)}
+        for own in config.OWN_KEYS:
+            section, _, key = own.partition(".")
+            sections.setdefault(section, []).extend(
+                [key] if key else list(Shot.model_fields[section].annotation.model_fields)
+            )
+        for section, keys in sections.items():
+            for key in keys:
+                if key_owners(section, key) == [name]:
+                    cases += [(section, key, name, other) for other in others]
+    return cases
+
+
+MODEL_KEYS = _model_keys()
+
+
+def test_every_model_has_keys_of_its_own_to_refuse():
+    assert {("physics", "max_speed", "jonsson-hast", "physical"), ("physics", "material", "physical", "jonsson-hast"),
+            ("rain", "rate", "physical", "jonsson-hast"), ("rain", "beads", "physical", "jonsson-hast"),
+            ("trail", "drying_time", "physical", "jonsson-hast")} <= set(MODEL_KEYS)
+    assert ("physics", "gravity") not in {(s, k) for s, k, _, _ in MODEL_KEYS}  # both read it
+
+
+@pytest.mark.parametrize(("section", "key", "owner", "model"), MODEL_KEYS)
+def test_a_key_the_chosen_model_does_not_read_is_refused_in_one_line(section, key, owner, model):
+    """Each model's keys under the other model: refused, naming the file, the key and its model."""
+
+    default = Shot.model_fields[section].annotation.model_fields[key].default if section != "physics" else None
+    data = {"physics": {"model": model}, section: {key: default if default is not None else 1.0}}
+    if section == "physics":
+        data["physics"] = {"model": model, key: 1.0}
+    with pytest.raises(ShotError) as caught:
+        parse_shot(data, "scenes/x.toml")
+    assert str(caught.value) == f'scenes/x.toml: {section}.{key}: read only by model "{owner}", not "{model}"'
+
+
+def test_the_refusal_reaches_the_command_line_and_the_chosen_models_keys_pass(tmp_path, capsys):
+    shot = write(tmp_path, '[physics]\nmodel = "jonsson-hast"\n[rain]\nrate = 1500.0\n')
+    assert main(["check", str(shot)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f'droplets: error: {shot}: rain.rate: read only by model "physical", not "jonsson-hast"'
+    # The same keys under the model that reads them load; the default model reads max_speed.
+    parse_shot({"physics": {"model": "physical"}, "rain": {"rate": 1500.0}, "trail": {"drying_time": 1.0}})
+    parse_shot({"physics": {"max_speed": 0.001}})
+    with pytest.raises(ShotError, match='physics.max_speed: read only by model "jonsson-hast", not "physical"'):
+        parse_shot({"physics": {"model": "physical", "max_speed": 0.001}})
+
+
+def test_switching_model_by_override_drops_the_old_models_keys():
+    shot = parse_shot({"physics": {"max_speed": 0.5}}).with_overrides("physics", model="physical", material="glass")
+    assert shot.physics.model == "physical" and not hasattr(shot.physics, "max_speed")
+    assert "rain" not in parse_shot({}).to_toml_dict()  # a resolved paper shot reloads: no [rain]
+    assert parse_shot(parse_shot({}).to_toml_dict()).to_toml_dict() == parse_shot({}).to_toml_dict()
+
+
+def test_every_shipped_shot_loads():
+    for path in sorted((ROOT / "scenes").glob("*.toml")):
+        shot = load_shot(path)
+        assert parse_shot(shot.to_toml_dict(), path).simulation_key() == shot.simulation_key()
 
 
 def test_missing_shot_file_is_a_clean_error(tmp_path, capsys):
