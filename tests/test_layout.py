@@ -6,6 +6,9 @@ only contract between the stages.
   nothing from `pipeline.render`.
 - `pipeline.render` imports nothing from `pipeline.sim`: it reads the simulation through `io`.
 - No stage imports the test support, the benchmarks or the CLI.
+- The dynamics models (`pipeline/sim/models/<m>.py` and `<m>_config.py`) never import each other:
+  what they share lives in `pipeline.sim`. The config side (`pipeline.config`, `pipeline.sections`,
+  the registry and the `*_config` modules) imports no numba, so `droplets check` stays fast.
 
 Imports are read from the source with `ast`, function-level (lazy) imports included.
 """
@@ -48,6 +51,17 @@ def imported_modules(source: str, module: str, is_package: bool = False) -> set[
     return found
 
 
+MODELS = "pipeline.sim.models"
+CONFIG_SIDE = ("pipeline.config", "pipeline.sections")
+
+
+def model_of(module: str) -> str | None:
+    """The model a module of `pipeline.sim.models` belongs to (`paper` for paper and paper_config)."""
+    if not module.startswith(MODELS + "."):
+        return None
+    return module[len(MODELS) + 1 :].split(".")[0].removesuffix("_config")
+
+
 def violations(module: str, imports: set[str]) -> list[str]:
     """The rule, as a function of one module's imports (so the test can show it fails)."""
 
@@ -69,6 +83,16 @@ def violations(module: str, imports: set[str]) -> list[str]:
         if within(module, "pipeline.io", "pipeline.sim", "pipeline.render", "pipeline.config", "pipeline.geometry"):
             if within(name, "pipeline.testing", "pipeline.bench", "pipeline.cli"):
                 bad.append(f"{module} imports {name}")
+        own, other = model_of(module), model_of(name)
+        if own is not None and other is not None and own != other:
+            bad.append(f"{module} (model {own!r}) imports another model ({name})")
+        config_side = module in (*CONFIG_SIDE, MODELS) or module.endswith("_config")
+        if config_side and within(name, "numba"):
+            bad.append(f"{module} (config side) imports {name}")
+        if config_side and other is not None and not name[len(MODELS) + 1 :].split(".")[0].endswith("_config"):
+            bad.append(f"{module} (config side) imports a model's kernels ({name})")
+        if module == "pipeline.sections" and within(name, "pipeline"):
+            bad.append(f"{module} (a leaf) imports {name}")
     return bad
 
 
@@ -93,10 +117,36 @@ def test_the_package_keeps_the_import_rule():
         ("pipeline.render.scene", "from ..sim.surface import build_surface"),
         ("pipeline.io.images", "from ..config import Shot"),
         ("pipeline.render.loop", "from pipeline.testing import refcases"),
+        ("pipeline.sim.models.paper", "from .physical import PhysicalState"),
+        ("pipeline.sim.models.physical", "def f():\n    from pipeline.sim.models.paper import advance_frame\n"),
+        ("pipeline.sim.models.physical_config", "from .paper_config import PaperPhysics"),
+        ("pipeline.sim.models.paper", "from . import physical"),
+        ("pipeline.sim.models.paper_config", "import numba"),
+        ("pipeline.config", "from .sim.models.physical import Params"),
+        ("pipeline.sections", "from .geometry import surface_frame"),
     ],
 )
 def test_the_rule_check_catches_a_crossing(module, source):
     assert violations(module, imported_modules(source, module))
+
+
+@pytest.mark.parametrize(
+    ("module", "source"),
+    [
+        ("pipeline.sim.models.paper", "from .paper_config import PaperPhysics\nfrom ..state import DropletState"),
+        ("pipeline.sim.models.physical", "from .. import fields\nfrom ..trail import emit"),
+        ("pipeline.sim.models", "import importlib"),
+    ],
+)
+def test_a_model_may_use_its_own_config_and_the_shared_modules(module, source):
+    assert not violations(module, imported_modules(source, module))
+
+
+def test_checking_a_shot_loads_no_numba():
+    """`droplets check` imports the config and every model's config class, never their kernels."""
+    code = "import sys\nimport pipeline.config\nassert 'numba' not in sys.modules, 'numba loaded'\n"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr[-2000:]
 
 
 @pytest.mark.slow
