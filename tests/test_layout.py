@@ -59,7 +59,10 @@ def model_of(module: str) -> str | None:
     """The model a module of `pipeline.sim.models` belongs to (`paper` for paper and paper_config)."""
     if not module.startswith(MODELS + "."):
         return None
-    return module[len(MODELS) + 1 :].split(".")[0].removesuffix("_config")
+    part = module[len(MODELS) + 1 :].split(".")[0]
+    if not (PACKAGE / "sim" / "models" / f"{part}.py").exists():
+        return None  # a name the registry defines (`from .sim.models import CONFIGS`), not a module
+    return part.removesuffix("_config")
 
 
 def violations(module: str, imports: set[str]) -> list[str]:
