@@ -15,6 +15,7 @@ from pathlib import Path
 
 from .config import Shot
 from .errors import InputError
+from .texels import longer_side_shape
 
 GIB = 2**30
 # Simulation: state (11 float64), segment buffer (up to substeps + 2 capsules of 5 float64),
@@ -56,10 +57,8 @@ def available_memory() -> int:
 
 
 def _texels(shot: Shot) -> int:
-    w, h = shot.surface.size
-    longer = max(w, h)
-    res = shot.trail.resolution
-    return round(res * w / longer) * round(res * h / longer)
+    rows, cols = longer_side_shape(shot.surface.size, shot.trail.resolution)
+    return rows * cols
 
 
 def drop_count(shot: Shot) -> int:

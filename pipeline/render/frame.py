@@ -16,6 +16,7 @@ import numpy as np
 from ..config import Shot
 from ..geometry import centre_depth, sphere_radius, surface_frame
 from ..io.simframes import SurfaceMaps
+from ..texels import resample_bilinear
 
 
 @dataclass(frozen=True)
@@ -57,17 +58,7 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
             for dx in range(k):
                 total += wetness[dy::k, dx::k]
         return total / (k * k)
-    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)
-    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)
-    r0 = fy.astype(np.int64)
-    c0 = fx.astype(np.int64)
-    r1 = np.minimum(r0 + 1, wetness.shape[0] - 1)
-    c1 = np.minimum(c0 + 1, wetness.shape[1] - 1)
-    ty = (fy - r0)[:, None]
-    tx = (fx - c0)[None, :]
-    top = wetness[r0][:, c0] * (1 - tx) + wetness[r0][:, c1] * tx
-    bottom = wetness[r1][:, c0] * (1 - tx) + wetness[r1][:, c1] * tx
-    return (top * (1 - ty) + bottom * ty).astype(np.float32)
+    return resample_bilinear(wetness, shape).astype(np.float32)
 
 
 def frame_data(

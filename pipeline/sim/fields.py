@@ -26,6 +26,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..io.images import read_image
+from ..texels import resample_bilinear
 from .sampling import bilinear_normal
 from .surface import relative_luminance
 from .trail import FASTMATH
@@ -161,26 +162,6 @@ def bump_affinity(normals: np.ndarray, weight: float) -> np.ndarray:
     return np.maximum(1.0 + weight * (bumpiness / mean - 1.0), 0.0)
 
 
-def _resample_bilinear(field: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """Bilinear resampling of (rows, cols) to `shape` with texel centres aligned and edge clamp.
-
-    Written as nested lerps (a + t (b - a)), so a constant field stays exactly constant.
-    """
-    src_rows, src_cols = field.shape
-    rows, cols = shape
-    fx = np.clip((np.arange(cols) + 0.5) / cols * src_cols - 0.5, 0.0, src_cols - 1.0)
-    fy = np.clip((np.arange(rows) + 0.5) / rows * src_rows - 0.5, 0.0, src_rows - 1.0)
-    c0 = fx.astype(np.int64)
-    r0 = fy.astype(np.int64)
-    c1 = np.minimum(c0 + 1, src_cols - 1)
-    r1 = np.minimum(r0 + 1, src_rows - 1)
-    tx = (fx - c0)[None, :]
-    ty = (fy - r0)[:, None]
-    top = field[r0][:, c0] + tx * (field[r0][:, c1] - field[r0][:, c0])
-    bottom = field[r1][:, c0] + tx * (field[r1][:, c1] - field[r1][:, c0])
-    return top + ty * (bottom - top)
-
-
 def image_affinity(path: str | Path, shape: tuple[int, int]) -> np.ndarray:
     """An affinity map painted as an image: float64 `shape` = (rows, cols), >= 0.
 
@@ -198,7 +179,7 @@ def image_affinity(path: str | Path, shape: tuple[int, int]) -> np.ndarray:
     mean = first if np.all(lum == first) else lum.mean()
     if not mean > 0.0:
         raise ValueError(f"affinity image {path} is black everywhere: no affinity to scale to mean 1")
-    return _resample_bilinear(lum / mean, (rows, cols))
+    return resample_bilinear(lum / mean, (rows, cols))
 
 
 def combine_affinity(*maps: np.ndarray) -> np.ndarray:

@@ -2,7 +2,7 @@
 
 Texel (r, c) is centred at u = (c + 0.5) / cols, v = 1 - (r + 0.5) / rows; beyond the edges the
 edge texels extend (clamp), as the render's bitmap lookup does. The kernels are numba, callable
-from Python; `sample_normals` is the numpy form.
+from Python; `sample_normals` is the numpy form (`pipeline.texels`, which the render shares).
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ import math
 import numba
 import numpy as np
 
+from ..texels import sample_bilinear
 from .trail import FASTMATH
 
 
@@ -66,20 +67,6 @@ def sample_normal(normals: np.ndarray, u: float, v: float) -> tuple[float, float
 
 
 def sample_normals(normals: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Vectorised `sample_normal` in numpy: (n, 3) unit normals at arrays u, v."""
-    rows, cols = normals.shape[:2]
-    fx = np.clip(u * cols - 0.5, 0.0, cols - 1.0)
-    fy = np.clip((1.0 - v) * rows - 0.5, 0.0, rows - 1.0)
-    c0 = fx.astype(np.int64)
-    r0 = fy.astype(np.int64)
-    c1 = np.minimum(c0 + 1, cols - 1)
-    r1 = np.minimum(r0 + 1, rows - 1)
-    tx = (fx - c0)[:, None]
-    ty = (fy - r0)[:, None]
-    n = (
-        (1 - tx) * (1 - ty) * normals[r0, c0]
-        + tx * (1 - ty) * normals[r0, c1]
-        + (1 - tx) * ty * normals[r1, c0]
-        + tx * ty * normals[r1, c1]
-    )
+    """Vectorised `sample_normal` in numpy: (n, 3) unit normals at arrays u, v (`texels.sample_bilinear`)."""
+    n = sample_bilinear(normals, u, v)
     return n / np.linalg.norm(n, axis=-1, keepdims=True)

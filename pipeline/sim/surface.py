@@ -23,6 +23,7 @@ from ..config import BUILTIN_TEXTURES, PROCEDURAL_TEXTURES, SurfaceSection
 from ..errors import InputError
 from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
+from ..texels import longer_side_shape
 from .textures import PROCEDURAL, Texture
 
 _SRGB = colour.RGB_COLOURSPACES["sRGB"]
@@ -53,9 +54,7 @@ def _builtin_texture(section: SurfaceSection) -> np.ndarray:
 
 def texel_shape(section: SurfaceSection) -> tuple[int, int]:
     """(rows, cols) of a generated texture: `resolution` texels on the longer side of the surface."""
-    width_m, height_m = section.size
-    longer = max(width_m, height_m)
-    return max(2, round(section.resolution * height_m / longer)), max(2, round(section.resolution * width_m / longer))
+    return longer_side_shape(section.size, section.resolution, minimum=2)
 
 
 def procedural_texture(section: SurfaceSection, seed: int = 0) -> Texture:

@@ -12,6 +12,8 @@ import math
 import numba
 import numpy as np
 
+from ..texels import longer_side_shape
+
 # Segments are rows of (x0, y0, x1, y1, a) in surface metres: x along +u from the left edge,
 # y along +v from the bottom edge, a the contact radius.
 SEGMENT_FIELDS = 5
@@ -23,8 +25,7 @@ FASTMATH = {"arcp", "contract"}
 
 def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:
     """(rows, cols) of a wetness map with `resolution` texels on the surface's longer side."""
-    longer = max(size)
-    return max(1, round(resolution * size[1] / longer)), max(1, round(resolution * size[0] / longer))
+    return longer_side_shape(size, resolution)
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
