@@ -17,7 +17,7 @@ def render_variant() -> str:
     return variant
 
 
-# --- image-comparison suite (tests/test_images.py) -------------------------------------------
+# --- image-comparison suite (tests/testing/test_refcases.py) ---------------------------------
 
 
 def pytest_addoption(parser):

@@ -25,6 +25,7 @@ import numpy as np
 
 from ...geometry import AIR_DENSITY, WATER_DENSITY, cap_volume, contact_radius_from_mass, droplet_mass
 from ...io.simframes import Column
+from .. import fields
 from ..fields import dry_in_place, footprint_bumpiness, rain_arrivals
 from ..merging import merge_overlapping
 from ..sampling import sample_normal, sample_scalar
@@ -407,8 +408,6 @@ class PhysicalSimulation(ModelSimulation):
         )
 
     def _affinity_field(self, surface) -> np.ndarray:
-        from .. import fields
-
         phys = self.shot.physics
         shape = surface.normals.shape[:2]  # affinity is sampled by uv, at the bump map's resolution
         maps = [np.ones(shape)]
