@@ -522,13 +522,15 @@ def _physics_fields() -> dict[str, Any]:
 
 def _describe(error: dict[str, Any]) -> tuple[str, str]:
     loc = tuple(error["loc"])
+    tag = None
     if loc[:1] == ("physics",) and len(loc) > 1 and loc[1] in CONFIGS:
-        loc = (loc[0], *loc[2:])  # the union's tag is not a key
+        tag, loc = loc[1], (loc[0], *loc[2:])  # the union's tag is not a key
     if error["type"] == "union_tag_invalid":
         expected = " or ".join(repr(name) for name in CONFIGS)
         return _format_loc((*loc, "model")), f"Input should be {expected}"
     if error["type"] == "extra_forbidden":
-        hint = difflib.get_close_matches(str(loc[-1]), _known_keys(loc), n=1)
+        known = list(CONFIGS[tag].model_fields) if tag is not None and len(loc) == 2 else _known_keys(loc)
+        hint = difflib.get_close_matches(str(loc[-1]), known, n=1)
         reason = "unknown key" + (f" (did you mean '{hint[0]}'?)" if hint else "")
         return _format_loc(loc), reason
     msg = error["msg"].removeprefix("Value error, ")
