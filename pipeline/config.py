@@ -21,7 +21,7 @@ import tomllib
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .errors import InputError
-from .geometry import surface_frame
+from .geometry import CAMERA_FAR, CAMERA_NEAR, default_camera_distance, default_view_direction, surface_frame
 from .io.images import ImageError, read_image
 
 PROCEDURAL_TEXTURES = ("brick_wall", "plaster", "stone", "patterned_glass")
@@ -333,8 +333,8 @@ class CameraSection(_Section):
     """Point looked at; default: the surface centre."""
     up: Vec3 | None = None
     """Up vector of the image; default: up the slope of the surface (world +z on a wall)."""
-    fov: float = Field(40.0, gt=0, lt=180)
-    """Horizontal field of view in degrees."""
+    fov: float = Field(40.0, ge=1e-3, le=179)
+    """Horizontal field of view in degrees (0.001 to 179)."""
     framing: Literal["fit", "fill"] = "fit"
     """Default camera (no position): `fit` shows the whole surface, `fill` crops it to fill the frame."""
     aperture: Annotated[float, Field(gt=0, le=1)] | None = None
@@ -440,15 +440,52 @@ class Shot(_Section):
             view = [t - p for t, p in zip(target, cam.position)]
             if math.hypot(*view) < 1e-6:
                 raise ValueError("camera.position: equals the target (the camera looks nowhere)")
-            cross = _cross(view, up)
-            if math.hypot(*cross) < 1e-6 * math.hypot(*view) * math.hypot(*up):
-                raise ValueError("camera.up: is parallel to the viewing direction (the image has no up)")
+        else:
+            # The default camera looks straight at the surface (render/scene.py camera_placement),
+            # so a given up along the surface normal leaves its image without an up.
+            view = list(default_view_direction(self.surface.tilt))
+            self._check_default_camera()
+        cross = _cross(view, up)
+        if math.hypot(*cross) < 1e-6 * math.hypot(*view) * math.hypot(*up):
+            which = "the viewing direction" if cam.position else "the default camera's view, the surface normal"
+            raise ValueError(f"camera.up: is parallel to {which} (the image has no up)")
+        self._check_trail_texels()
         window = self.light.window_position
         if window is not None and math.dist(window, target) < 1e-3:
             raise ValueError("light.window_position: is at the camera target (the window must face it from afar)")
         if self.background.image and self.surface.material != "pane":
             raise ValueError("background.image: needs surface.material = 'pane' (an opaque surface hides it)")
         return self
+
+    def _check_default_camera(self) -> None:
+        """The default camera frames the surface from a distance set by fov: it must stand where
+        the render sees (past the near clip by the drops' height, short of the far clip)."""
+        cam = self.camera
+        distance = default_camera_distance(self.surface.size, cam.fov, self.render.resolution, cam.framing)
+        near, far = 10 * CAMERA_NEAR, CAMERA_FAR
+        if not near <= distance <= far:
+            raise ValueError(
+                f"camera.fov: {cam.fov:g} degrees puts the default camera {distance:.3g} m from the surface, "
+                f"outside the {near:g}-{far:g} m the render sees (change fov, or give camera.position)"
+            )
+
+    def _check_trail_texels(self) -> None:
+        """Every surface map reaches Mitsuba as a bitmap of at least 2x2 texels; the wetness map
+        (and the roughness, colour and coat maps made from it) gets `trail.resolution` texels on
+        the longer side, rounded like sim/trail.py trail_shape, so a long thin surface can leave
+        its short side a single texel."""
+        size, resolution = self.surface.size, self.trail.resolution
+        short = round(resolution * min(size) / max(size))
+        if short >= 2:
+            return
+        needed = math.ceil(1.5 * max(size) / min(size))
+        while round(needed * min(size) / max(size)) < 2:
+            needed += 1
+        fix = f"raise it to {needed} or more" if needed <= MAX_RESOLUTION else "make surface.size less elongated"
+        raise ValueError(
+            f"trail.resolution: {resolution} texels on the longer side leave the {size[0]:g} x {size[1]:g} m "
+            f"surface {short} across its short side, and the render's maps need 2 ({fix})"
+        )
 
     # --- derived quantities, used by several stages -----------------------------------------
     @property

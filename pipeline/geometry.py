@@ -32,6 +32,32 @@ def surface_frame(tilt_degrees: float) -> tuple[tuple[float, float, float], ...]
     return x_axis, v_axis, normal
 
 
+# The default camera (no camera.position) stands on the surface normal and frames the surface with
+# this margin (render/scene.py camera_placement places it; config.py checks it can).
+FRAME_MARGIN = 1.06
+# What the camera sees along its view axis, metres (the render's near and far clip).
+CAMERA_NEAR = 1e-3
+CAMERA_FAR = 1e3
+
+
+def default_view_direction(tilt_degrees: float) -> tuple[float, float, float]:
+    """The unit view direction of the default camera: straight at the surface, against N'."""
+    _, _, normal = surface_frame(tilt_degrees)
+    return (-normal[0], -normal[1], -normal[2])
+
+
+def default_camera_distance(size: tuple[float, float], fov_degrees: float, resolution: tuple[int, int],
+                            framing: str) -> float:
+    """Metres from the surface centre to the default camera: `fit` shows all of a W x H surface
+    through a horizontal fov on a frame of this aspect, `fill` lets the tighter side fill it."""
+    tan_x = math.tan(math.radians(fov_degrees) / 2)
+    tan_y = tan_x * resolution[1] / resolution[0]
+    w, h = size
+    if framing == "fill":
+        return min(w / 2 / tan_x, h / 2 / tan_y) / FRAME_MARGIN
+    return FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
+
+
 def surface_point(surface: Any, uv: Any) -> np.ndarray:
     """World positions (n, 3), metres, of surface coordinates uv (n, 2) on the centred surface
     (`surface`: the shot's [surface] section, for its tilt and size)."""

@@ -84,6 +84,8 @@ NUMBERS = [
     ('[physics]\nmodel = "physical"\ntheta_a = 30.0\ntheta_r = 40.0\n', "physics.theta_r"),
     ("[rain]\nrate = nan\n", "rain.rate"),
     ("[trail]\ndrying_time = 0.0\n", "trail.drying_time"),
+    ("[camera]\nfov = 1e-300\n", "camera.fov"),
+    ("[camera]\nfov = 179.5\n", "camera.fov"),
 ]
 
 
@@ -99,6 +101,11 @@ def test_non_finite_and_absurd_numbers_are_refused(tmp_path, capsys, extra, key)
 TOGETHER = [
     ("[camera]\nposition = [0.0, 0.0, 1.0]\n", "camera.up", "parallel"),  # wall: default up is +z
     ("[camera]\nup = [0.0, 0.0, 0.0]\n", "camera.up", "zero"),
+    # The default camera of a wall looks along +y: an up of +y leaves its image without one.
+    ("[camera]\nup = [0.0, 1.0, 0.0]\n", "camera.up", "default camera"),
+    # Accepted fov, but the default camera would stand 11 km (past the far clip) or 0.8 mm away.
+    ("[camera]\nfov = 0.001\n", "camera.fov", "default camera"),
+    ("[camera]\nfov = 179.0\n", "camera.fov", "default camera"),
     ("[camera]\nposition = [0.1, -0.5, 0.0]\ntarget = [0.1, -0.5, 0.0]\n", "camera.position", "target"),
     ("[light]\nwindow_position = [0.0, 0.0, 0.0]\n", "light.window_position", "target"),
     ('[light]\ntype = "sunsky"\nsun_direction = [0.0, 0.0, 0.0]\n', "light.sun_direction", "zero"),
@@ -112,6 +119,42 @@ def test_settings_impossible_together_are_refused_by_check(tmp_path, capsys, ext
     shot = shot_file(tmp_path, extra)
     refused(tmp_path, capsys, ["check", str(shot)], key, reason)
     refused(tmp_path, capsys, ["render", str(shot), "--out", "{out}", *RENDER_SMALL], key, reason)
+
+
+def test_a_floor_refuses_an_up_along_its_normal_only_for_the_default_camera(tmp_path, capsys):
+    shot = shot_file(tmp_path, "[surface]\ntilt = 0.0\n[camera]\nup = [0.0, 0.0, 1.0]\n")
+    refused(tmp_path, capsys, ["check", str(shot)], "camera.up", "default camera")
+    shot = shot_file(tmp_path, "[surface]\ntilt = 0.0\n[camera]\nup = [0.0, 0.0, 1.0]\nposition = [0.0, -0.3, 0.1]\n")
+    assert main(["check", str(shot)]) == 0
+
+
+def test_a_long_thin_surface_is_refused_where_a_map_would_be_one_texel_across(tmp_path, capsys):
+    """1.0 x 0.02 m with 32 trail texels on the long side: 0.64 rounds to 1 texel across, which
+    Mitsuba's bitmap refuses; 75 texels give 2 (the refusal says so) and it renders."""
+    thin = BASE.replace("size = [0.1, 0.1]", "size = [1.0, 0.02]")
+    shot = shot_file(tmp_path, base=thin)
+    err = refused(tmp_path, capsys, ["check", str(shot)], str(shot), "trail.resolution", "75")
+    assert "1 across its short side" in err
+    refused(tmp_path, capsys, ["render", str(shot), "--out", "{out}", *RENDER_SMALL], "trail.resolution")
+    capsys.readouterr()
+    path = shot_file(tmp_path, base=thin.replace("[trail]\nresolution = 32", "[trail]\nresolution = 75"))
+    assert main(["check", str(path)]) == 0
+
+
+@pytest.mark.parametrize("extra", [
+    "[surface]\nsize = [1.0, 0.02]\n[trail]\nresolution = 75\n",  # 2 texels across: the least accepted
+    "[camera]\nfov = 0.001\nposition = [0.0, -0.3, 0.0]\n",  # the narrowest fov accepted
+    "[camera]\nfov = 179.0\nposition = [0.0, -0.3, 0.0]\n",  # the widest
+    "[camera]\nfov = 0.1\n",  # a default camera 61 m away
+], ids=["thin_surface", "fov_0.001", "fov_179", "fov_0.1_default"])
+def test_the_accepted_extremes_render(tmp_path, render_variant, extra):
+    base = BASE
+    if "size" in extra:
+        base = BASE.replace("size = [0.1, 0.1]", "size = [1.0, 0.02]").replace("[trail]\nresolution = 32", "[trail]")
+        extra = extra.replace("[surface]\nsize = [1.0, 0.02]\n", "")
+    shot = shot_file(tmp_path, extra, base=base)
+    assert main(["render", str(shot), "--out", str(tmp_path / "o"), "--frames", "1", *RENDER_SMALL]) == 0
+    assert (tmp_path / "o" / "frames" / "h.0001.exr").is_file()
 
 
 # --- images ---------------------------------------------------------------------------------
