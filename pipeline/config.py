@@ -33,6 +33,7 @@ from .sections import (
     _Section,
 )
 from .sim.models import CONFIGS, DEFAULT_MODEL
+from .texels import longer_side_shape
 
 PROCEDURAL_TEXTURES = ("brick_wall", "plaster", "stone", "patterned_glass")
 """Built-ins with their own colour and height (pipeline/sim/textures.py), seeded from shot.seed."""
@@ -399,14 +400,14 @@ class Shot(_Section):
     def _check_trail_texels(self) -> None:
         """Every surface map reaches Mitsuba as a bitmap of at least 2x2 texels; the wetness map
         (and the roughness, colour and coat maps made from it) gets `trail.resolution` texels on
-        the longer side, rounded like sim/trail.py trail_shape, so a long thin surface can leave
-        its short side a single texel."""
+        the longer side (`texels.longer_side_shape`, as sim/trail.py trail_shape), so a long thin
+        surface can leave its short side a single texel."""
         size, resolution = self.surface.size, self.trail.resolution
-        short = round(resolution * min(size) / max(size))
+        short = min(longer_side_shape(size, resolution, minimum=0))
         if short >= 2:
             return
         needed = math.ceil(1.5 * max(size) / min(size))
-        while round(needed * min(size) / max(size)) < 2:
+        while min(longer_side_shape(size, needed, minimum=0)) < 2:
             needed += 1
         fix = f"raise it to {needed} or more" if needed <= MAX_RESOLUTION else "make surface.size less elongated"
         raise ValueError(

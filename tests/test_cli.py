@@ -52,8 +52,11 @@ def test_readme_documents_every_shot_key_as_droplets_keys_prints_it():
     readme = (ROOT / "README.md").read_text()
     documented = readme.split("<!-- keys:start -->\n")[1].split("<!-- keys:end -->")[0]
     assert documented == key_reference(), "README key tables are stale: paste `droplets keys` between the markers"
-    for section, model in Shot.model_fields.items():
-        for key in model.annotation.model_fields:
+    from pipeline.sim.models import CONFIGS
+
+    for section, field in Shot.model_fields.items():
+        classes = CONFIGS.values() if section == "physics" else [field.annotation]  # [physics]: every model's
+        for key in {k for cls in classes for k in cls.model_fields}:
             assert f"| `{key}` |" in documented, f"[{section}] {key} undocumented"
 
 
