@@ -203,7 +203,8 @@ class TrailSection(_Section):
     wet_coat: UnitInterval = 1.0
     """Strength of the clear water-film coat where fully wet (follows W as it dries; 0 = no coat)."""
     drying_time: float | None = Field(None, gt=0, le=1e6)
-    """Time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11); none = permanent."""
+    """physical: time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11);
+    none = permanent."""
 
 
 MAX_RESOLUTION = 16384

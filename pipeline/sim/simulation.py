@@ -19,6 +19,11 @@ from .state import DropletState
 from .surface import Surface
 from .trail import stamp_capsules, trail_shape
 
+# OpenMP's threads wake fastest between the short parallel kernels of a frame (measured with the
+# paper's model: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first
+# it finds. Set here, where every model's simulation comes from, before any kernel runs.
+numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
+
 
 def surface_axes(tilt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World directions (X, V, N') of +u, +v and the surface normal, as arrays."""

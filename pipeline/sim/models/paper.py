@@ -29,10 +29,6 @@ from ..state import DropletState, initial_droplets
 from ..surface import Surface
 from ..trail import FASTMATH, SEGMENT_FIELDS, close_segments, emit
 
-# OpenMP's threads wake fastest between the two short parallel kernels of a frame (measured
-# here: omp 3.3e7, tbb 3.1e7, workqueue 1.6e7 droplet-substeps/s); numba takes the first it finds.
-numba.config.THREADING_LAYER_PRIORITY = ["omp", "tbb", "workqueue"]
-
 # --- the physics, one droplet at a time (numba; callable from Python for tests) ----------------
 
 

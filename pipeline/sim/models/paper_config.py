@@ -14,6 +14,9 @@ from ...sections import PhysicsSection
 
 
 class PaperPhysics(PhysicsSection):
+    simulation: ClassVar[str] = "paper"
+    """The module of this package that holds the model's `SIMULATION`."""
+
     model: Literal["jonsson-hast"] = "jonsson-hast"
     affinity: float = Field(3.0e-5, ge=0, le=1)
     """jonsson-hast: resistance alpha in newtons (eq. 1): droplets whose driving force |d| is below it stay put."""
@@ -23,9 +26,6 @@ class PaperPhysics(PhysicsSection):
     """jonsson-hast: bumpiness threshold: a point is bumpy where N . N' < 1 - epsilon (eq. 9)."""
     bumpy_speed_factor: float = Field(0.4, gt=0, le=1)
     """jonsson-hast: on bumpy points the speed cap is max_speed times this factor."""
-
-    simulation: ClassVar[str] = "paper"
-    """The module of this package that holds the model's `SIMULATION`."""
 
 
 CONFIG = PaperPhysics

@@ -26,6 +26,10 @@ MATERIALS: dict[str, dict[str, float]] = {
 
 
 class PhysicalPhysics(PhysicsSection):
+    simulation: ClassVar[str] = "physical"
+    """The module of this package that holds the model's `SIMULATION`."""
+    OWN_KEYS = ("rain", "trail.drying_time")
+
     model: Literal["physical"] = "physical"
     material: Literal["glass", "paint", "stone"] = "paint"
     """physical: what the water sits on; sets theta_a, theta_r, friction_beta and film_thickness
@@ -102,10 +106,6 @@ class PhysicalPhysics(PhysicsSection):
         """A material-defaulted key (friction_beta, film_thickness): given or the material's."""
         value = getattr(self, key)
         return value if value is not None else MATERIALS[self.material][key]
-
-    simulation: ClassVar[str] = "physical"
-    """The module of this package that holds the model's `SIMULATION`."""
-    OWN_KEYS = ("rain", "trail.drying_time")
 
 
 CONFIG = PhysicalPhysics
