@@ -143,10 +143,9 @@ class DropletsSection(_Section):
 
 
 def _physics_tag(value: Any) -> str | None:
-    """The model a [physics] table or config object is for (absent: the paper's)."""
-    if isinstance(value, dict):
-        return value.get("model", DEFAULT_MODEL)
-    return getattr(value, "model", None)
+    """The model a [physics] table or config object is for (absent: the paper's; None: not a name)."""
+    tag = value.get("model", DEFAULT_MODEL) if isinstance(value, dict) else getattr(value, "model", None)
+    return tag if isinstance(tag, str) else None
 
 
 Physics = Annotated[
@@ -343,7 +342,7 @@ class Shot(_Section):
         if not isinstance(data, dict):
             return data
         model = _physics_tag(data.get("physics", {}))
-        if model not in CONFIGS:
+        if not isinstance(model, str) or model not in CONFIGS:
             return data  # the union names the bad model
         for section, value in data.items():
             for key in _given_keys(value):
@@ -564,7 +563,9 @@ def _describe(error: dict[str, Any]) -> tuple[str, str]:
     tag = None
     if loc[:1] == ("physics",) and len(loc) > 1 and loc[1] in CONFIGS:
         tag, loc = loc[1], (loc[0], *loc[2:])  # the union's tag is not a key
-    if error["type"] == "union_tag_invalid":
+    if error["type"] in ("union_tag_invalid", "union_tag_not_found"):
+        if not isinstance(error.get("input"), dict):
+            return _format_loc(loc), "Input should be a table of keys"
         expected = " or ".join(repr(name) for name in CONFIGS)
         return _format_loc((*loc, "model")), f"Input should be {expected}"
     if error["type"] == "extra_forbidden":

@@ -70,6 +70,8 @@ BAD_SHOTS = [
     ("[droplets]\nradius = [0.004, 0.002]\n", "droplets.radius", "larger than max"),
     ("[droplets]\nregion = [[0.2, 0.1], [0, 1]]\n", "droplets.region", "reversed"),
     ('[physics]\nmodel = "navier"\n', "physics.model", "jonsson-hast"),
+    ("[physics]\nmodel = 3\n", "physics.model", "Input should be 'jonsson-hast' or 'physical'"),
+    ("physics = 3\n", "physics", "Input should be a table of keys"),
     ("[physics]\nmax_sped = 0.2\n", "physics.max_sped", "unknown key (did you mean 'max_speed'?)"),
     ('[physics]\nmodel = "physical"\nmaterail = "glass"\n', "physics.materail", "(did you mean 'material'?)"),
     ('[physics]\nmodel = "physical"\ntheta_a = 30.0\ntheta_r = 40.0\n', "physics.theta_r", "must be below"),
