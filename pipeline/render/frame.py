@@ -18,6 +18,7 @@ import numpy as np
 from ..config import Shot
 from ..geometry import centre_depth, sphere_radius, surface_frame
 from ..io.simframes import SurfaceMaps
+from ..texels import resample_bilinear
 
 
 @dataclass(frozen=True)
@@ -53,16 +54,13 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return resample_rows(wetness, shape, np.arange(shape[0]))
 
 
-def _source_rows(source: tuple[int, ...], shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | int:
-    """How `resample_to` reads rows: k for a block mean of k x k texels, else (r0, r1), the
-    source rows each output row interpolates between."""
-    rows = shape[0]
-    fy, fx = source[0] / rows, source[1] / shape[1]
+def _block_factor(source: tuple[int, ...], shape: tuple[int, int]) -> int | None:
+    """k when `shape` is `source` shrunk k times on both sides (resampled as a block mean of k x k
+    texels), else None (bilinear)."""
+    fy, fx = source[0] / shape[0], source[1] / shape[1]
     if fy == fx and fy.is_integer():  # the usual case (1024 -> 512): a block mean, 10x faster
         return int(fy)
-    y = np.clip((np.arange(rows) + 0.5) / rows * source[0] - 0.5, 0, source[0] - 1)
-    r0 = y.astype(np.int64)
-    return r0, np.minimum(r0 + 1, source[0] - 1)
+    return None
 
 
 def resample_rows(
@@ -70,26 +68,15 @@ def resample_rows(
 ) -> np.ndarray:
     """Rows `rows_out` (and columns `cols_out`) of `resample_to(wetness, shape)`, computed alone:
     the same arithmetic on the same texels, so the same bytes."""
-    rows, cols = shape
-    how = _source_rows(wetness.shape, shape)
-    if isinstance(how, int):
-        k = how
-        out_cols = np.arange(cols)[cols_out]
+    k = _block_factor(wetness.shape, shape)
+    if k is not None:
+        out_cols = np.arange(shape[1])[cols_out]
         total = np.zeros((len(rows_out), len(out_cols)), np.float32)
         for dy in range(k):
             for dx in range(k):
                 total += wetness[(rows_out * k + dy)[:, None], out_cols * k + dx]
         return total / (k * k)
-    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)[rows_out]
-    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)[cols_out]
-    r0, r1 = how[0][rows_out], how[1][rows_out]
-    c0 = fx.astype(np.int64)
-    c1 = np.minimum(c0 + 1, wetness.shape[1] - 1)
-    ty = (fy - r0)[:, None]
-    tx = (fx - c0)[None, :]
-    top = wetness[r0][:, c0] * (1 - tx) + wetness[r0][:, c1] * tx
-    bottom = wetness[r1][:, c0] * (1 - tx) + wetness[r1][:, c1] * tx
-    return (top * (1 - ty) + bottom * ty).astype(np.float32)
+    return resample_bilinear(wetness, shape, rows_out, cols_out).astype(np.float32)
 
 
 def _source_span(source: int, size: int) -> tuple[np.ndarray, np.ndarray]:
