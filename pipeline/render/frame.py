@@ -35,7 +35,7 @@ class FrameData:
     """Linear base colour (rows, cols, 3) after wet darkening, our row convention."""
     coat: np.ndarray | None = None
     """Clear-coat (water film) strength wet_coat * W (rows, cols) like the wetness; our row convention."""
-    # What the cap mesh needs (scene.caps_positions); None (a FrameData built from spheres
+    # What the cap mesh needs (geometries.caps.caps_positions); None (a FrameData built from spheres
     # alone) means round caps derived from centres and radii with the shot's contact angle.
     contact_radii: np.ndarray | None = None
     """Contact radius a (n,), metres."""
