@@ -333,6 +333,33 @@ def cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_movie(args: argparse.Namespace) -> int:
+    from .movie import movie_source, write_movies
+
+    given: Path = args.target
+    if given.is_dir():
+        paths = ShotPaths(given)
+        if not paths.shot_file.is_file():
+            raise InputError(f"{given}: not a shot's output folder (no shot.toml; render the shot first)")
+        shot = load_shot(paths.shot_file, texture_required=False)
+    else:
+        shot = load_shot(given)
+        paths = shot_paths(shot.shot.name, None)
+    if not (args.mp4 or args.mov or args.gif):
+        raise InputError("movie: nothing to write (--no-mp4 and --no-mov without --gif)")
+    frames = parse_frames(args.frames, shot.shot.frames)
+    source = movie_source(paths, shot.shot.name, shot.shot.fps, frames)
+    out = args.out if args.out is not None else paths.root
+    written = write_movies(
+        source, out, exposure=args.exposure, mp4=args.mp4, mov=args.mov, gif=args.gif,
+        gif_long_side=args.gif_size, progress=_progress_bar(f"movie {shot.shot.name}"),
+    )
+    for path in (written.mp4, written.mov, written.gif):
+        if path is not None:
+            print(path)
+    return 0
+
+
 def cmd_doctor(args: argparse.Namespace) -> int:
     from .render.variants import doctor_report
 
@@ -386,6 +413,19 @@ def build_parser() -> argparse.ArgumentParser:
         "`noisy` (default: the shot's render.denoise)",
     )
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("movie", help="encode rendered frames: H.264 MP4 for review, ProRes 4444 MOV, GIF")
+    p.add_argument(
+        "target", type=Path, metavar="OUTDIR|SHOT", help="a shot's output folder, or a shot file (its default folder)"
+    )
+    p.add_argument("--frames", metavar="RANGE", help="frames to encode: 1-48 or 1,5,9-12 (default: all the shot's)")
+    p.add_argument("--exposure", type=float, default=0.0, metavar="STOPS", help="exposure in stops (default 0)")
+    p.add_argument("--mp4", action=argparse.BooleanOptionalAction, default=True, help="H.264 review MP4")
+    p.add_argument("--mov", action=argparse.BooleanOptionalAction, default=True, help="ProRes 4444 MOV with alpha")
+    p.add_argument("--gif", action="store_true", help="also a small animated GIF (for pages)")
+    p.add_argument("--gif-size", type=_positive_int, default=320, metavar="PX", help="GIF long side (default 320)")
+    p.add_argument("--out", type=Path, help="where the movies go (default: the shot's output folder)")
+    p.set_defaults(func=cmd_movie)
 
     p = sub.add_parser("doctor", help="print the variants, LLVM, GPU, threads and versions found")
     p.set_defaults(func=cmd_doctor)
