@@ -324,6 +324,21 @@ class RenderSection(_Section):
     transparent_shadows: bool = True
     """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
     Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""
+    motion_vectors: bool = False
+    """Also write motion vectors from the simulation (`forward.u/v`, `backward.u/v`, float32,
+    pixels, u right and v up as Nuke reads them): each drop's move to the next and from the
+    previous frame projected through the camera; the surface is static (zero)."""
+    cryptomatte: bool = False
+    """Also write Cryptomatte mattes (Psyop spec 1.1, layer `CryptoObject`, six ranks):
+    `drop_<id>` per drop (ids stable over the shot), `surface`, `pane`, `backplate`."""
+    ray_depth: bool = False
+    """With aovs: also write the distance along the ray as `depth.T` (float32) beside the planar `Z`."""
+
+    @model_validator(mode="after")
+    def _ray_depth_needs_aovs(self) -> RenderSection:
+        if self.ray_depth and not self.aovs:
+            raise ValueError("ray_depth is written beside Z, which needs aovs = true")
+        return self
 
 
 class CameraSection(_Section):
@@ -495,6 +510,12 @@ class Shot(_Section):
         dumped = self.model_dump(mode="json")
         data = {k: v for k, v in dumped.items() if k in ("render", "camera", "light", "background")}
         data["render"] = {k: v for k, v in data["render"].items() if k != "variant"}
+        # Passes added later hash only when on, so frames made before them keep their key.
+        for key in _RENDER_KEYS_HASHED_WHEN_ON:
+            if not data["render"][key]:
+                del data["render"][key]
+        if self.render.aovs:  # Z became planar (was the ray distance): such frames render again
+            data["depth"] = "planar"
         data["surface"] = {k: dumped["surface"][k] for k in _RENDER_SURFACE_KEYS}
         data["simulation_key"] = simulation_key
         data["version"] = RENDER_VERSION
@@ -511,6 +532,7 @@ class Shot(_Section):
         return Shot.model_validate(merged)
 
 
+_RENDER_KEYS_HASHED_WHEN_ON = ("motion_vectors", "cryptomatte", "ray_depth")
 _SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "rain", "trail")
 # Surface keys only the render reads: in the render key, not the simulation's.
 _RENDER_SURFACE_KEYS = ("material", "pane_ior")

@@ -1,0 +1,98 @@
+"""The ID pass: which object each primary-ray sample sees first (model.md section 7, the frame
+format's compositing passes). n x n stratified rays per pixel through the sensor (box filter: a
+sample belongs to one pixel), each labelled with the drop it hits (its pool slot, so the k-th
+live drop of the frame's table) or the surface, pane or backplate. Motion vectors and
+Cryptomatte read the samples; Mitsuba's own `shape_index` AOV is filtered, meaningless at edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .scene import BACKGROUND_ID, DROP_PREFIX, DROPS_MESH_ID, SURFACE_ID
+
+# Labels of samples that see no drop (drops are their pool slot, 0, 1, ...).
+NOTHING, SURFACE, PANE, BACKPLATE = -1, -2, -3, -4
+NAMES = {SURFACE: "surface", PANE: "pane", BACKPLATE: "backplate"}
+_MESH = -100  # lookup-table marker: the merged drop mesh, the slot comes from the triangle
+# Samples per pixel side: 4 x 4 = 16 samples, coverage in steps of 1/16 (a matte's edge).
+ID_SUBSAMPLES = 4
+
+
+@dataclass
+class PrimarySamples:
+    """The traced samples of one frame, kept on the device (drjit arrays, lane = pixel * n^2 + s)."""
+
+    width: int
+    height: int
+    n: int
+    """Samples per pixel side."""
+    si: mi.SurfaceInteraction3f
+    ray: mi.Ray3f
+    label: mi.Int32
+    """Drop slot (>= 0) or SURFACE, PANE, BACKPLATE, NOTHING."""
+
+    @property
+    def samples(self) -> int:
+        return self.n * self.n
+
+    def labels(self) -> np.ndarray:
+        """(H, W, n^2) int32 labels."""
+        return np.array(self.label, dtype=np.int32).reshape(self.height, self.width, self.samples)
+
+    def pixel_mean(self, value: mi.Float) -> np.ndarray:
+        """(H, W) float32: the mean of a per-sample value over each pixel's samples (box filter)."""
+        return np.array(dr.block_sum(value, self.samples), dtype=np.float32).reshape(self.height, self.width) / (
+            self.samples
+        )
+
+
+def _label_table(scene: mi.Scene, pane: bool, pool: int) -> tuple[np.ndarray, int]:
+    """(lookup from a shape's registry id to its label, triangles per drop of the merged mesh)."""
+    entries: dict[int, int] = {}
+    per_drop = 1
+    for shape in scene.shapes():
+        key = int(np.array(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape)))[0])
+        name = shape.id()
+        if name == SURFACE_ID:
+            entries[key] = PANE if pane else SURFACE
+        elif name == BACKGROUND_ID:
+            entries[key] = BACKPLATE
+        elif name == DROPS_MESH_ID:
+            entries[key] = _MESH
+            per_drop = max(1, shape.face_count() // max(pool, 1))
+        elif name.startswith(DROP_PREFIX) and name[len(DROP_PREFIX):].isdigit():
+            entries[key] = int(name[len(DROP_PREFIX):])
+    table = np.full(max(entries, default=0) + 1, NOTHING, dtype=np.int32)
+    for key, label in entries.items():
+        table[key] = label
+    return table, per_drop
+
+
+def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSAMPLES) -> PrimarySamples:
+    """Trace n x n stratified primary rays per pixel (centre of the lens) and label each hit.
+
+    pane: the surface is a glass pane (named `pane`, not `surface`). pool_size: drops in the
+    pool (a merged mesh holds pool_size drops of equal triangle count, in slot order)."""
+    if not dr.is_jit_v(mi.Float):
+        raise ValueError("the ID pass needs a JIT variant (llvm or cuda), not scalar")
+    sensor = scene.sensors()[0]
+    width, height = (int(x) for x in sensor.film().crop_size())
+    idx = dr.arange(mi.UInt32, width * height * n * n)
+    sub = idx % (n * n)
+    pixel = idx // (n * n)
+    px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
+    py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    table, per_drop = _label_table(scene, pane, pool_size)
+    key = dr.reinterpret_array(mi.UInt32, si.shape)
+    valid = si.is_valid() & (key < len(table))
+    label = dr.gather(mi.Int32, mi.Int32(table), key, valid)
+    label = dr.select(valid, label, NOTHING)
+    label = dr.select(label == _MESH, mi.Int32(si.prim_index // per_drop), label)
+    return PrimarySamples(width, height, n, si, ray, label)
