@@ -251,6 +251,9 @@ def _render_overrides(shot: Shot, args: argparse.Namespace) -> Shot:
         overrides["variant"] = args.variant
     if getattr(args, "denoise", None) is not None:  # part of the render key: toggling it re-renders
         overrides["denoise"] = args.denoise
+    for key in ("motion_vectors", "cryptomatte"):  # compositing passes, also in the render key
+        if getattr(args, key, None) is not None:
+            overrides[key] = getattr(args, key)
     if not overrides:
         return shot
     try:
@@ -298,6 +301,12 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
 
         oidn_version()
     variant = choose_variant(shot.render.variant)
+    passes = [k for k in ("motion_vectors", "cryptomatte") if getattr(shot.render, k)]
+    if passes and variant.startswith("scalar"):
+        raise InputError(
+            f"render.{passes[0]}: the ID pass it needs traces rays in a JIT variant (llvm or cuda), "
+            f"not {variant} (`droplets doctor` says why llvm is not usable)"
+        )
     if not given.is_dir() and args.sim is None:
         ensure_simulation(shot, sim, max(frames), progress)
         return RenderJob(shot, frames, variant, sim, out)
@@ -411,6 +420,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--denoise", action=argparse.BooleanOptionalAction, default=None,
         help="denoise frames with Intel Open Image Denoise, keeping the noisy beauty as the EXR layer "
         "`noisy` (default: the shot's render.denoise)",
+    )
+    p.add_argument(
+        "--motion-vectors", dest="motion_vectors", action=argparse.BooleanOptionalAction, default=None,
+        help="write forward/backward motion vectors from the simulation (default: render.motion_vectors)",
+    )
+    p.add_argument(
+        "--cryptomatte", action=argparse.BooleanOptionalAction, default=None,
+        help="write Cryptomatte mattes per drop, surface, pane, backplate (default: render.cryptomatte)",
     )
     p.set_defaults(func=cmd_render)
 

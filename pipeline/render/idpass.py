@@ -96,3 +96,32 @@ def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSA
     label = dr.select(valid, label, NOTHING)
     label = dr.select(label == _MESH, mi.Int32(si.prim_index // per_drop), label)
     return PrimarySamples(width, height, n, si, ray, label)
+
+
+def frame_samples(ctx) -> PrimarySamples:
+    """The ID pass of the frame a FrameContext is at, traced once and shared by the outputs that
+    read it (motion vectors and Cryptomatte)."""
+    cached = getattr(ctx, "_primary_samples", None)
+    if cached is None:
+        renderer = ctx.renderer
+        cached = trace_primary(renderer.scene, ctx.shot.surface.material == "pane", renderer.pool_size)
+        ctx._primary_samples = cached
+    return cached
+
+
+def live_drops(table: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(ids, positions) of a droplet table's live drops in pool-slot order (the order the scene
+    places them: render/frame.py keeps the table's order of the live rows)."""
+    alive = np.asarray(table["alive"], dtype=bool)
+    return np.asarray(table["id"])[alive], np.asarray(table["position"], np.float64)[alive].reshape(-1, 3)
+
+
+def scene_objects(scene: mi.Scene, pane: bool) -> tuple[int, ...]:
+    """The named non-drop labels this scene has (SURFACE or PANE, BACKPLATE)."""
+    ids = {shape.id() for shape in scene.shapes()}
+    present = []
+    if SURFACE_ID in ids:
+        present.append(PANE if pane else SURFACE)
+    if BACKGROUND_ID in ids:
+        present.append(BACKPLATE)
+    return tuple(present)

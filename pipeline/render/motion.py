@@ -10,23 +10,13 @@ samples (box filter), like the beauty's edge pixels.
 
 from __future__ import annotations
 
-import math
-
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
 from ..config import Shot
 from .idpass import PrimarySamples
-from .scene import camera_placement, look_at_matrix
-
-
-def camera_projection(shot: Shot) -> tuple[np.ndarray, float]:
-    """(world -> camera 4x4, tan of half the horizontal fov) of the shot's camera (the sensor's
-    own look_at; local +x points left in the image, +y up, +z along the view)."""
-    place = camera_placement(shot)
-    to_world = look_at_matrix(place.origin, place.target, place.up)
-    return np.linalg.inv(to_world), math.tan(math.radians(shot.camera.fov) / 2)
+from .projection import camera_projection
 
 
 def displacements(

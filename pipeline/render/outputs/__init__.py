@@ -12,14 +12,16 @@ from ...config import Shot
 from .aovs import Aovs
 from .base import Channel, Finisher, FrameContext, Output
 from .beauty import Beauty
+from .cryptomatte import Cryptomatte
 from .mask import Mask
+from .motion import Motion
 from .previews import ContactSheet, Previews
 
 __all__ = ["Channel", "Finisher", "FrameContext", "Output", "OUTPUTS", "FINISHERS", "enabled_outputs",
            "finishers", "frame_channels"]
 
 # Per-frame outputs by name, computed in this order (their channels share one EXR).
-OUTPUTS: dict[str, Output] = {o.name: o for o in (Beauty(), Aovs(), Mask())}
+OUTPUTS: dict[str, Output] = {o.name: o for o in (Beauty(), Aovs(), Mask(), Motion(), Cryptomatte())}
 # After-the-frames outputs by name (`--preview` asks for previews and the contact sheet).
 FINISHERS: dict[str, Finisher] = {f.name: f for f in (Previews(), ContactSheet())}
 PREVIEW = ("previews", "contact_sheet")

@@ -1,7 +1,11 @@
-"""The AOVs (render.aovs): depth Z, shading normals N and first-hit albedo, named by the one
-table in `render.channels` (the `aov` integrator's order)."""
+"""The AOVs (render.aovs): planar depth Z (distance along the view axis, header
+`depthConvention = "planar"`; the ray distance `depth.T` too with render.ray_depth), shading
+normals N and first-hit albedo, named by the one table in `render.channels` (the `aov`
+integrator's order)."""
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 
@@ -9,6 +13,7 @@ from ...config import Shot
 from .base import Channel, FrameContext, Output
 
 DEPTH = (Channel("Z", np.float32),)
+RAY_DEPTH = (Channel("depth.T", np.float32),)
 NORMAL = tuple(Channel(f"N.{a}", np.float16) for a in "XYZ")
 ALBEDO = tuple(Channel(f"albedo.{c}", np.float16) for c in "RGB")
 # Coverage below this counts as no hit (the depth of a pixel that barely touches a shape is noise).
@@ -30,11 +35,21 @@ class Aovs(Output):
         return shot.render.aovs
 
     def channels(self, shot: Shot) -> tuple[Channel, ...]:
-        return DEPTH + NORMAL + ALBEDO
+        return DEPTH + (RAY_DEPTH if shot.render.ray_depth else ()) + NORMAL + ALBEDO
 
     def compute(self, ctx: FrameContext) -> dict[str, np.ndarray]:
-        out = {DEPTH[0].name: z_channel(ctx.aov("depth")[..., 0].astype(np.float32), ctx.image[..., 3])}
+        from ..projection import planar_factor
+
+        ray = z_channel(ctx.aov("depth")[..., 0].astype(np.float32), ctx.image[..., 3])
+        # Mitsuba's depth AOV is the distance along each ray; compositing tools read Z as the
+        # distance along the view axis (planar), which a flat wall keeps constant across the frame.
+        out = {DEPTH[0].name: (ray * planar_factor(ctx.shot)).astype(np.float32)}
+        if ctx.shot.render.ray_depth:
+            out[RAY_DEPTH[0].name] = ray
         for table, name in ((NORMAL, "normal"), (ALBEDO, "albedo")):
             data = ctx.aov(name)
             out.update({c.name: data[..., i].astype(c.dtype) for i, c in enumerate(table)})
         return out
+
+    def header(self, ctx: FrameContext) -> dict[str, Any]:
+        return {"depthConvention": "planar"}

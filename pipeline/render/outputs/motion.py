@@ -1,0 +1,41 @@
+"""Motion vectors (render.motion_vectors): `forward.u/v`, `backward.u/v` float32 in pixels, u
+right and v up (Nuke's VectorBlur), from the simulation's drop positions in the neighbouring
+frames projected through the camera (render/motion.py; the ID pass says which drop a sample sees)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...config import Shot
+from .base import Channel, FrameContext, Output
+
+MOTION = tuple(Channel(f"{d}.{a}", np.float32) for d in ("forward", "backward") for a in "uv")
+
+
+class Motion(Output):
+    name = "motion"
+
+    def enabled(self, shot: Shot) -> bool:
+        return shot.render.motion_vectors
+
+    def channels(self, shot: Shot) -> tuple[Channel, ...]:
+        return MOTION
+
+    def compute(self, ctx: FrameContext) -> dict[str, np.ndarray]:
+        from ...io.simframes import read_droplets
+        from ..idpass import frame_samples, live_drops
+        from ..motion import displacements, motion_vectors
+
+        sim = ctx.renderer.sim
+        ids, positions = live_drops(read_droplets(sim.droplets(ctx.frame)))
+
+        def table(frame: int):  # the first and last frames have no neighbour on one side: zero
+            path = sim.droplets(frame)
+            return read_droplets(path) if frame >= 1 and path.is_file() else None
+
+        forward = displacements(ids, positions, table(ctx.frame + 1))
+        backward = displacements(ids, positions, table(ctx.frame - 1))
+        return motion_vectors(frame_samples(ctx), ctx.shot, forward, backward)
+
+    def header(self, ctx: FrameContext):
+        return {"motionVectors": "forward/backward.u/v: pixels to the next/previous frame, u right, v up"}
