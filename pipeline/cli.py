@@ -38,7 +38,7 @@ def check_resources(shot: Shot, out: ShotPaths, frames: int | None = None, rende
     from .resources import check_disk, check_memory, render_estimate, simulation_estimate
 
     check_memory(simulation_estimate(shot), "simulate")
-    check_disk(shot, out.root, frames)
+    check_disk(shot, out.root, frames, render=render)
     if render:
         check_memory(render_estimate(shot), "render")
 
@@ -326,6 +326,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     result = render_shot(
         job.shot, job.out, job.frames, job.variant, overwrite=args.overwrite, preview=args.preview,
         progress=_progress_bar(f"render {job.shot.shot.name}"), sim=job.sim,
+        finish=("movie",) if args.movie else (),
     )
     per_frame = sum(result.seconds) / max(len(result.seconds), 1)
     denoising = (
@@ -339,6 +340,8 @@ def cmd_render(args: argparse.Namespace) -> int:
     )
     if result.contact_sheet is not None:
         print(result.contact_sheet)
+    for movie in result.finished.get("movie", []):
+        print(movie)
     return 0
 
 
@@ -416,6 +419,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", type=Path, metavar="DIR", help="render the simulation in DIR (never simulate)")
     p.add_argument("--overwrite", action="store_true", help="render frames that already exist again")
     p.add_argument("--preview", action="store_true", help="also write sRGB PNG previews and a contact sheet")
+    p.add_argument(
+        "--movie", action="store_true", help="also encode the frames (MP4 and ProRes MOV, as `droplets movie`)"
+    )
     p.add_argument(
         "--denoise", action=argparse.BooleanOptionalAction, default=None,
         help="denoise frames with Intel Open Image Denoise, keeping the noisy beauty as the EXR layer "

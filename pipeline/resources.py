@@ -87,13 +87,20 @@ def render_estimate(shot: Shot) -> Estimate:
     # The rendered tensor (beauty and AOVs) and every output's EXR channels.
     channels = tensor_channels(shot.render.aovs) + len(frame_channels(shot))
     pixels = width * height
+    id_pass = 0
+    if shot.render.motion_vectors or shot.render.cryptomatte:  # the ID pass's samples (render/idpass.py)
+        from .render.idpass import ID_BYTES_PER_SAMPLE, ID_SUBSAMPLES
+
+        id_pass = pixels * ID_SUBSAMPLES**2 * ID_BYTES_PER_SAMPLE
     memory = (
         pixels * channels * RENDER_BYTES_PER_PIXEL_CHANNEL
+        + id_pass
         + drop_count(shot) * RENDER_BYTES_PER_DROPLET
         + _texels(shot) * TRAIL_BYTES_PER_TEXEL
     )
     what = (
-        f"{width}x{height} frames with {channels} channels (render.resolution, render.aovs), "
+        f"{width}x{height} frames with {channels} channels (render.resolution, render.aovs, "
+        f"render.motion_vectors, render.cryptomatte), "
         f"{drop_count(shot)} drops (droplets.count, rain.beads, rain.rate)"
     )
     return Estimate(memory, what)
@@ -108,13 +115,33 @@ def check_memory(estimate: Estimate, stage: str, available: int | None = None) -
         )
 
 
-def check_disk(shot: Shot, out: Path, frames: int | None = None) -> None:
-    """The simulation output must fit on the disk that holds `out`."""
+def frame_bytes(shot: Shot) -> int:
+    """One EXR frame before compression: every output's channels (`channels()`) at their pixel type."""
+    import numpy as np
+
+    from .render.outputs import frame_channels
+
+    width, height = shot.render.resolution
+    return width * height * sum(np.dtype(c.dtype).itemsize for c in frame_channels(shot))
+
+
+def check_disk(shot: Shot, out: Path, frames: int | None = None, render: bool = False) -> None:
+    """The simulation output (and with `render` the frames, uncompressed: an upper bound) must fit
+    on the disk that holds `out`."""
     frames = shot.shot.frames if frames is None else frames
     need = frames * (drop_count(shot) * DISK_BYTES_PER_DROPLET + _texels(shot) * 4)
+    if render:
+        need += shot.shot.frames * frame_bytes(shot)
     folder = next((p for p in (out, *out.parents) if p.exists()), Path("."))
     free = shutil.disk_usage(folder).free
     if need > free:
+        if render:
+            raise InputError(
+                f"render: {frames} frames of {drop_count(shot)} drops and {shot.shot.frames} EXR frames of "
+                f"{frame_bytes(shot) / 2**20:.0f} MiB (uncompressed) take about {need / GIB:.1f} GiB on disk, "
+                f"{folder} has {free / GIB:.1f} GiB free: lower shot.frames, render.resolution or the passes "
+                f"(render.aovs, render.motion_vectors, render.cryptomatte)"
+            )
         raise InputError(
             f"simulate: {frames} frames of {drop_count(shot)} drops take about {need / GIB:.1f} GiB on disk, "
             f"{folder} has {free / GIB:.1f} GiB free: lower shot.frames or droplets.count"

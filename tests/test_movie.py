@@ -126,3 +126,13 @@ def test_same_frames_encode_to_the_same_bytes(rendered, tmp_path):
         assert main(["movie", str(rendered), "--out", str(tmp_path / name), "--gif"]) == 0
     for suffix in ("mp4", "mov", "gif"):
         assert (tmp_path / "a" / f"tiny.{suffix}").read_bytes() == (tmp_path / "b" / f"tiny.{suffix}").read_bytes()
+
+
+def test_render_movie_runs_the_movie_finisher_on_the_frames(rendered, tmp_path, capsys):
+    folder = tmp_path / "out"
+    shutil.copytree(rendered, folder, ignore=shutil.ignore_patterns("*.mp4", "*.mov", "*.gif"))
+    args = ["render", str(folder), "--resolution", "64x36", "--spp", "4", "--movie"]
+    assert main(args) == 0  # the frames are current: nothing renders, the movies are made
+    assert str(folder / "tiny.mp4") in capsys.readouterr().out
+    _, pictures, info = decode(folder / "tiny.mov")
+    assert len(pictures) == 3 and info["rate"] == 25

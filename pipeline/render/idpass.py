@@ -21,6 +21,9 @@ NAMES = {SURFACE: "surface", PANE: "pane", BACKPLATE: "backplate"}
 _MESH = -100  # lookup-table marker: the merged drop mesh, the slot comes from the triangle
 # Samples per pixel side: 4 x 4 = 16 samples, coverage in steps of 1/16 (a matte's edge).
 ID_SUBSAMPLES = 4
+# Device memory per sample while a frame's pass is alive: label (4 B) and hit point (12 B), plus
+# the ray, intersection and per-sample vectors of the motion pass in flight (measured < 64 B).
+ID_BYTES_PER_SAMPLE = 64
 
 
 @dataclass
@@ -31,8 +34,8 @@ class PrimarySamples:
     height: int
     n: int
     """Samples per pixel side."""
-    si: mi.SurfaceInteraction3f
-    ray: mi.Ray3f
+    p: mi.Point3f
+    """World position of each sample's first hit (0 where nothing is hit)."""
     label: mi.Int32
     """Drop slot (>= 0) or SURFACE, PANE, BACKPLATE, NOTHING."""
 
@@ -88,14 +91,18 @@ def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSA
     px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
     py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
     ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
-    si = scene.ray_intersect(ray)
+    # The preliminary intersection (distance, shape, triangle) is all the pass needs: a full
+    # SurfaceInteraction per sample would hold ~40 floats (2 GB at 1280x720 x 16 samples).
+    hit = scene.ray_intersect_preliminary(ray, coherent=True)
     table, per_drop = _label_table(scene, pane, pool_size)
-    key = dr.reinterpret_array(mi.UInt32, si.shape)
-    valid = si.is_valid() & (key < len(table))
+    key = dr.reinterpret_array(mi.UInt32, hit.shape)
+    valid = hit.is_valid() & (key < len(table))
     label = dr.gather(mi.Int32, mi.Int32(table), key, valid)
     label = dr.select(valid, label, NOTHING)
-    label = dr.select(label == _MESH, mi.Int32(si.prim_index // per_drop), label)
-    return PrimarySamples(width, height, n, si, ray, label)
+    label = dr.select(label == _MESH, mi.Int32(hit.prim_index // per_drop), label)
+    p = mi.Point3f(dr.select(valid, ray.o + ray.d * hit.t, 0.0))
+    dr.eval(label, p)  # one kernel; the rays and intersections are freed here
+    return PrimarySamples(width, height, n, p, label)
 
 
 def frame_samples(ctx) -> PrimarySamples:

@@ -53,10 +53,9 @@ def motion_vectors(
     to_camera = mi.Transform4f(matrix.tolist())
     w, h = samples.width, samples.height
     n = len(forward)
-    si = samples.si
     slot = samples.label
     drop = (slot >= 0) & (slot < n)
-    x0, y0 = _project(to_camera, tan_x, w, h, si.p)
+    x0, y0 = _project(to_camera, tan_x, w, h, samples.p)
     out: dict[str, np.ndarray] = {}
     for name, disp in (("forward", forward), ("backward", backward)):
         if n == 0:
@@ -70,7 +69,7 @@ def motion_vectors(
             dr.gather(mi.Float, table, index * 3 + 1, drop),
             dr.gather(mi.Float, table, index * 3 + 2, drop),
         )
-        x1, y1 = _project(to_camera, tan_x, w, h, mi.Point3f(si.p + d))  # a Point: translated
+        x1, y1 = _project(to_camera, tan_x, w, h, mi.Point3f(samples.p + d))  # a Point: translated
         du = dr.select(drop, x1 - x0, 0.0)
         dv = dr.select(drop, -(y1 - y0), 0.0)  # v up: image rows grow downwards
         out[f"{name}.u"] = samples.pixel_mean(du)

@@ -282,3 +282,16 @@ def test_z_is_planar_and_ray_depth_is_kept_when_asked(render_variant, tmp_path):
     assert np.ptp(z[wall]) < 3e-3 * z[wall].mean()
     assert t[0, 0] > 1.05 * z[0, 0]
     assert not np.ptp(t[wall]) < 3e-3 * t[wall].mean()  # the same check rejects the ray distance
+
+
+def test_the_estimates_count_the_passes_channels_and_the_id_pass(tmp_path):
+    from pipeline.render.idpass import ID_BYTES_PER_SAMPLE, ID_SUBSAMPLES
+    from pipeline.resources import RENDER_BYTES_PER_PIXEL_CHANNEL, frame_bytes, render_estimate
+
+    plain = wall_shot()
+    both = wall_shot(motion_vectors=True, cryptomatte=True)
+    pixels = RES[0] * RES[1]
+    extra = render_estimate(both).memory - render_estimate(plain).memory
+    assert extra == pixels * (16 * RENDER_BYTES_PER_PIXEL_CHANNEL + ID_SUBSAMPLES**2 * ID_BYTES_PER_SAMPLE)
+    assert frame_bytes(both) - frame_bytes(plain) == pixels * 16 * 4  # 4 vectors + 12 Cryptomatte, float32
+    assert plain.render_key("s") != both.render_key("s") != wall_shot(cryptomatte=True).render_key("s")

@@ -118,5 +118,5 @@ def test_the_enabled_outputs_and_their_channels_follow_the_render_keys(tmp_path)
 
 def test_finishers_run_after_those_they_read():
     assert [f.name for f in outputs.finishers(["contact_sheet"])] == ["previews", "contact_sheet"]
-    with pytest.raises(KeyError, match="movie"):
-        outputs.finishers(["movie"])
+    with pytest.raises(KeyError, match="nonesuch"):
+        outputs.finishers(["nonesuch"])

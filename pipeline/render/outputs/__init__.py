@@ -15,7 +15,7 @@ from .beauty import Beauty
 from .cryptomatte import Cryptomatte
 from .mask import Mask
 from .motion import Motion
-from .previews import ContactSheet, Previews
+from .previews import ContactSheet, Movie, Previews
 
 __all__ = ["Channel", "Finisher", "FrameContext", "Output", "OUTPUTS", "FINISHERS", "enabled_outputs",
            "finishers", "frame_channels"]
@@ -23,7 +23,7 @@ __all__ = ["Channel", "Finisher", "FrameContext", "Output", "OUTPUTS", "FINISHER
 # Per-frame outputs by name, computed in this order (their channels share one EXR).
 OUTPUTS: dict[str, Output] = {o.name: o for o in (Beauty(), Aovs(), Mask(), Motion(), Cryptomatte())}
 # After-the-frames outputs by name (`--preview` asks for previews and the contact sheet).
-FINISHERS: dict[str, Finisher] = {f.name: f for f in (Previews(), ContactSheet())}
+FINISHERS: dict[str, Finisher] = {f.name: f for f in (Previews(), ContactSheet(), Movie())}
 PREVIEW = ("previews", "contact_sheet")
 
 

@@ -74,3 +74,16 @@ def contact_sheet(
         ] = t[:h, :w]
     write_png(path, sheet)
     return path
+
+
+class Movie(Finisher):
+    """The review MP4 and the ProRes 4444 MOV of the frames (`droplets render --movie`; the same
+    files as `droplets movie OUTDIR`, at exposure 0), written beside frames/."""
+
+    name = "movie"
+
+    def run(self, shot: Shot, paths: ShotPaths, frames: Sequence[int]) -> list[Path]:
+        from ...movie import movie_source, write_movies
+
+        written = write_movies(movie_source(paths, shot.shot.name, shot.shot.fps, frames), paths.root)
+        return [p for p in (written.mp4, written.mov) if p is not None]
