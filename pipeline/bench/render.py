@@ -301,6 +301,9 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
             print(f"    {geometry:7s} {count:6d} droplets: {per_frame:.3f} s/frame ({ratio:.2f}x of 10)")
     bench_caps_scaling(shot_path, resolution)
     bench_window()
+    from .passes import bench_passes
+
+    bench_passes(shot_path)
 
 
 def caps_levers():
