@@ -106,11 +106,18 @@ def render_estimate(shot: Shot) -> Estimate:
     return Estimate(memory, what)
 
 
-def check_memory(estimate: Estimate, stage: str, available: int | None = None) -> None:
+def _where(source: Path | None, stage: str) -> str:
+    """The start of a refusal: the shot file it is about (when known), then the stage."""
+    return stage if source is None else f"{source}: {stage}"
+
+
+def check_memory(estimate: Estimate, stage: str, available: int | None = None, source: Path | None = None) -> None:
+    """Refuse a job needing more than MEMORY_SHARE of the available memory; `source`: the shot
+    file, named first in the refusal."""
     available = available_memory() if available is None else available
     if estimate.memory > MEMORY_SHARE * available:
         raise InputError(
-            f"{stage}: needs about {estimate.memory / GIB:.1f} GiB of memory for {estimate.what}; "
+            f"{_where(source, stage)}: needs about {estimate.memory / GIB:.1f} GiB of memory for {estimate.what}; "
             f"this machine has {available / GIB:.1f} GiB available: lower those keys"
         )
 
@@ -125,9 +132,11 @@ def frame_bytes(shot: Shot) -> int:
     return width * height * sum(np.dtype(c.dtype).itemsize for c in frame_channels(shot))
 
 
-def check_disk(shot: Shot, out: Path, frames: int | None = None, render: bool = False) -> None:
+def check_disk(
+    shot: Shot, out: Path, frames: int | None = None, source: Path | None = None, render: bool = False
+) -> None:
     """The simulation output (and with `render` the frames, uncompressed: an upper bound) must fit
-    on the disk that holds `out`."""
+    on the disk that holds `out`; `source`: the shot file."""
     frames = shot.shot.frames if frames is None else frames
     need = frames * (drop_count(shot) * DISK_BYTES_PER_DROPLET + _texels(shot) * 4)
     if render:
@@ -137,12 +146,14 @@ def check_disk(shot: Shot, out: Path, frames: int | None = None, render: bool = 
     if need > free:
         if render:
             raise InputError(
-                f"render: {frames} frames of {drop_count(shot)} drops and {shot.shot.frames} EXR frames of "
+                f"{_where(source, 'render')}: {frames} frames of {drop_count(shot)} drops and "
+                f"{shot.shot.frames} EXR frames of "
                 f"{frame_bytes(shot) / 2**20:.0f} MiB (uncompressed) take about {need / GIB:.1f} GiB on disk, "
                 f"{folder} has {free / GIB:.1f} GiB free: lower shot.frames, render.resolution or the passes "
                 f"(render.aovs, render.motion_vectors, render.cryptomatte)"
             )
         raise InputError(
-            f"simulate: {frames} frames of {drop_count(shot)} drops take about {need / GIB:.1f} GiB on disk, "
+            f"{_where(source, 'simulate')}: {frames} frames of {drop_count(shot)} drops take about "
+            f"{need / GIB:.1f} GiB on disk, "
             f"{folder} has {free / GIB:.1f} GiB free: lower shot.frames or droplets.count"
         )

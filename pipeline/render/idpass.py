@@ -13,7 +13,10 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from .scene import BACKGROUND_ID, DROP_PREFIX, DROPS_MESH_ID, SURFACE_ID
+from .geometries.base import DROPS_MESH_ID
+from .geometries.spheres import DROP_PREFIX
+from .pane import BACKGROUND_ID
+from .scene import SURFACE_ID
 
 # Labels of samples that see no drop (drops are their pool slot, 0, 1, ...).
 NOTHING, SURFACE, PANE, BACKPLATE = -1, -2, -3, -4

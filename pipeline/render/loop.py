@@ -13,6 +13,10 @@ sheet) then run on the frames on disk.
 
 from __future__ import annotations
 
+import contextlib
+import hashlib
+import os
+import sys
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
@@ -29,6 +33,7 @@ from ..io.images import read_exr_header, write_exr
 from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
 from .channels import GUIDES, aov_list, aov_slices, tensor_channels
 from .outputs import FrameContext, enabled_outputs, finishers
+from .plan import RenderPlan, render_plan
 
 if TYPE_CHECKING:
     from .frame import FrameData
@@ -51,22 +56,41 @@ class FrameKeys:
     simulation: str
     """The simulation's settings hash (sim/manifest.json)."""
     render: str
-    """Hash of the simulation key and every render, camera and light setting."""
+    """Hash of the simulation key, every render, camera and light setting and the render plan."""
 
 
-def frame_keys(shot: Shot, sim: ShotPaths) -> FrameKeys:
+def frame_keys(shot: Shot, sim: ShotPaths, plan: RenderPlan) -> FrameKeys:
+    """The keys of a frame: the simulation's, and the render settings' with the render plan's."""
     manifest = read_manifest(sim) or {}
     simulation = str(manifest.get("simulation_key", ""))
-    return FrameKeys(simulation=simulation, render=shot.render_key(simulation))
+    render = hashlib.sha256(f"{shot.render_key(simulation)}:{plan.digest()}".encode()).hexdigest()[:16]
+    return FrameKeys(simulation=simulation, render=render)
 
 
 def frame_is_current(path: Path, keys: FrameKeys) -> bool:
     """The frame exists, its header opens and says it was made from these keys."""
+    if not path.is_file():  # not rendered yet: OpenEXR would print an error for it
+        return False
     try:
-        header = read_exr_header(path)
-    except Exception:  # missing, truncated or foreign: render it again
+        with _quiet_stderr():  # a damaged frame is rendered again, not an error to show
+            header = read_exr_header(path)
+    except Exception:  # truncated or foreign: render it again
         return False
     return header.get("renderKey") == keys.render and header.get("simulationKey") == keys.simulation
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence what C libraries (OpenEXR's core) print on file descriptor 2 for the block."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def frame_attributes(
@@ -170,11 +194,12 @@ class ShotRenderer:
     """One loaded scene for a shot; `render_frame(f)` updates it to frame f and renders."""
 
     def __init__(
-        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: SurfaceMaps | None = None
+        self, shot: Shot, sim: ShotPaths, frames: Sequence[int], variant: str, surface: SurfaceMaps | None = None,
+        plan: RenderPlan | None = None,
     ):
         import mitsuba as mi
 
-        from .frame import frame_data
+        from .frame import WetBaseCache, frame_data
         from .scene import scene_dict
         from .update import FrameUpdater
 
@@ -185,11 +210,17 @@ class ShotRenderer:
         self.variant = variant
         self.surface = surface if surface is not None else read_surface_maps(sim)
         self._frame_data = frame_data
-        # The pool holds the most droplets any frame of this batch shows, so the scene's shape
-        # (and with it the compiled kernels) stays the same for the whole batch.
-        self.pool_size = max((int(read_droplets(sim.droplets(f))["alive"].sum()) for f in frames), default=0)
+        # Frame after frame only the base colour's tiles under new wetness are computed again.
+        self._base_cache = WetBaseCache()
+        # The shot's plan (pool size, tessellation) from the whole simulation: the scene's shape
+        # is the same for every frame and every batch, so a frame renders the same bytes
+        # whichever frames were rendered before it in the process.
+        self.plan = render_plan(shot, sim) if plan is None else plan
+        self.pool_size = self.plan.pool_size
         first = self.frame_data(frames[0])
-        self.scene = mi.load_dict(scene_dict(shot, self.surface, first, self.pool_size))
+        self.scene = mi.load_dict(
+            scene_dict(shot, self.surface, first, self.pool_size, geometry_plan=self.plan.geometry_plan)
+        )
         # Denoising needs albedo and normal guides. Without render.aovs they come from a pass of
         # their own (`denoise_guides`): wrapping the beauty's integrator in `aov` measured 4x slower
         # (640x360, 32 spp: 8.9 s against 2.1 s plain + 1.0 s for an aov-only pass at 32 spp).
@@ -198,6 +229,10 @@ class ShotRenderer:
             self._guide_integrator = mi.load_dict({"type": "aov", "aovs": aov_list(GUIDES)})
         self.updater = FrameUpdater(shot, self.scene, self.pool_size)
         self._pending: tuple[int, Future] | None = None
+        # Seconds spent per step, summed over the frames (`droplets bench render` prints them):
+        # read frame (simulation files, FrameData, staging), render (mi.render passes); the
+        # updater adds update pool and upload maps, the loop write.
+        self.seconds = {"read frame": 0.0, "render": 0.0, "write": 0.0}
         # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
         self.pass_limit = MAX_PASS_SAMPLES
 
@@ -205,8 +240,8 @@ class ShotRenderer:
     """The FrameData the scene was last updated from."""
 
     def prefetch(self, frame: int, executor: Executor) -> None:
-        """Start reading `frame`'s simulation output on `executor`; `update(frame)` will use it."""
-        self._pending = (frame, executor.submit(self.frame_data, frame))
+        """Start reading and staging `frame` on `executor`; `update(frame)` will use it."""
+        self._pending = (frame, executor.submit(self._read, frame))
 
     def frame_data(self, frame: int) -> FrameData:
         return self._frame_data(
@@ -214,23 +249,44 @@ class ShotRenderer:
             self.surface,
             read_droplets(self.sim.droplets(frame)),
             read_trail(self.sim.trail(frame)),
+            base_cache=self._base_cache,
         )
+
+    def _read(self, frame: int):
+        start = time.perf_counter()
+        data = self.frame_data(frame)
+        staged = self.updater.stage(data)
+        self.seconds["read frame"] += time.perf_counter() - start
+        return data, staged
 
     def update(self, frame: int) -> None:
         pending, self._pending = self._pending, None
-        data = pending[1].result() if pending is not None and pending[0] == frame else self.frame_data(frame)
-        self.updater.update(data)
+        data, staged = pending[1].result() if pending is not None and pending[0] == frame else self._read(frame)
+        self.updater.apply(staged)
         self.current = data
 
-    def render_frame(self, frame: int, spp: int | None = None, seed: int | None = None) -> np.ndarray:
-        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs]).
+    def render_frame(
+        self, frame: int, spp: int | None = None, seed: int | None = None, then: tuple[int, Executor] | None = None
+    ) -> np.ndarray:
+        """Update the scene to `frame` and render it: (H, W, C) float32 (RGBA [+ AOVs]);
+        `then` = (next frame, executor): read and stage the next frame there while this renders.
 
         JIT variants render in passes (`sample_passes`, seeds `pass_seed`), summed in float64 in
         pass order and weighted by each pass's spp, so a frame takes any spp and comes out
         byte-identical on every run and drjit thread count (see LLVM_BLOCK_LANES)."""
-        import drjit as dr
 
         self.update(frame)
+        if then is not None:
+            self.prefetch(*then)
+        start = time.perf_counter()
+        try:
+            return self._render_passes(frame, spp, seed)
+        finally:
+            self.seconds["render"] += time.perf_counter() - start
+
+    def _render_passes(self, frame: int, spp: int | None, seed: int | None) -> np.ndarray:
+        import drjit as dr
+
         spp = self.shot.render.spp if spp is None else spp
         seed = frame if seed is None else seed
         film = self.scene.sensors()[0].film()
@@ -311,7 +367,8 @@ def render_shot(
     sheet) on them; returns what was done. `renderer`: an already built scene to reuse (bench)."""
     result = RenderResult(variant=variant)
     sim = sim if sim is not None else paths
-    keys = frame_keys(shot, sim)
+    plan = renderer.plan if renderer is not None else render_plan(shot, sim)
+    keys = frame_keys(shot, sim, plan)
     todo = frames_to_render(shot, paths, frames, keys, overwrite, result)
     _remove_stale_partials(paths)
     outputs = enabled_outputs(shot)
@@ -322,7 +379,7 @@ def render_shot(
         progress(0, len(todo))
     if todo:
         if renderer is None:
-            renderer = ShotRenderer(shot, sim, todo, variant)
+            renderer = ShotRenderer(shot, sim, todo, variant, plan=plan)
         _render_frames(shot, paths, todo, renderer, outputs, keys, result, progress)
     wanted = (*finish, *(PREVIEW_FINISHERS if preview else ()))
     for finisher in finishers(wanted):
@@ -346,10 +403,11 @@ def _render_frames(
         writing: Future | None = None
         for done, frame in enumerate(todo, start=1):
             start = time.perf_counter()
-            image = renderer.render_frame(frame, spp=spp, seed=frame)
+            upcoming = (todo[done], io) if done < len(todo) else None
+            image = renderer.render_frame(frame, spp=spp, seed=frame, then=upcoming)
             ctx = FrameContext(
                 shot=shot, frame=frame, seed=frame, spp=spp, renderer=renderer, image=image,
-                frame_data=renderer.current, neighbour=renderer.frame_data, plan=getattr(renderer, "plan", None),
+                frame_data=renderer.current, neighbour=renderer.frame_data, plan=renderer.plan,
             )
             channels: dict[str, np.ndarray] = {}
             header = frame_attributes(shot, frame, spp, frame, renderer.variant, keys)
@@ -358,11 +416,9 @@ def _render_frames(
                 header.update(output.header(ctx))
             if ctx.denoise_seconds:
                 result.denoise_seconds.append(ctx.denoise_seconds)
-            if done < len(todo):
-                renderer.prefetch(todo[done], io)
             if writing is not None:
                 writing.result()  # one frame in flight at most; raises what the write raised
-            writing = io.submit(write_exr, paths.frame(shot.shot.name, frame), channels, header)
+            writing = io.submit(_write, renderer, paths.frame(shot.shot.name, frame), channels, header)
             result.rendered.append(frame)
             result.seconds.append(time.perf_counter() - start)
             if progress is not None and done < len(todo):
@@ -371,6 +427,12 @@ def _render_frames(
             writing.result()
         if progress is not None:
             progress(len(todo), len(todo))
+
+
+def _write(renderer: ShotRenderer, path: Path, channels: dict[str, np.ndarray], header: dict[str, Any]) -> None:
+    start = time.perf_counter()
+    write_exr(path, channels, header)
+    renderer.seconds["write"] += time.perf_counter() - start
 
 
 def _checked(output, shot: Shot, computed: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

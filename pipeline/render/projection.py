@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from ..config import Shot
-from .scene import camera_placement, look_at_matrix
+from .camera import camera_placement, look_at_matrix
 
 
 def camera_projection(shot: Shot) -> tuple[np.ndarray, float]:
