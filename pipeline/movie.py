@@ -1,4 +1,4 @@
-"""Movies of the rendered frames (model.md section 7, the frame format): an H.264 MP4 for review
+"""Movies of the rendered frames (model.md section 9, the EXR frame): an H.264 MP4 for review
 and a ProRes 4444 MOV with alpha for artists, encoded through PyAV (FFmpeg's codecs in its
 wheels), plus a small animated GIF for pages. All show the sRGB view of the linear frames.
 """

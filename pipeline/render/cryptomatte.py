@@ -1,4 +1,4 @@
-"""Cryptomatte (Psyop, specification 1.1; model.md section 7, frame format): per-pixel
+"""Cryptomatte (Psyop, specification 1.1; model.md section 9, the EXR frame): per-pixel
 (id, coverage) pairs ranked by coverage, counted from the ID pass's own samples (box filter), ids
 the MurmurHash3_32 (seed 0) of each object's name turned into a float as the specification says.
 Channels `CryptoObject00..02` .R .G .B .A = (id, coverage) of ranks 0-1, 2-3, 4-5, float32, and

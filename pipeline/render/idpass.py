@@ -1,5 +1,5 @@
-"""The ID pass: which object each primary-ray sample sees first (model.md section 7, the frame
-format's compositing passes). n x n stratified rays per pixel through the sensor (box filter: a
+"""The ID pass: which object each primary-ray sample sees first (model.md section 9, the EXR
+frame's compositing passes). n x n stratified rays per pixel through the sensor (box filter: a
 sample belongs to one pixel), each labelled with the drop it hits (its pool slot, so the k-th
 live drop of the frame's table) or the surface, pane or backplate. Motion vectors and
 Cryptomatte read the samples; Mitsuba's own `shape_index` AOV is filtered, meaningless at edges.

@@ -1,4 +1,4 @@
-"""Motion vectors from the simulation, not from image flow (model.md section 7, frame format).
+"""Motion vectors from the simulation, not from image flow (model.md section 9, the EXR frame).
 
 Each ID-pass sample that sees drop k moves with that drop: its hit point P goes to P + d_k, where
 d_k is the drop's displacement to the neighbouring frame (its `position` there minus here, matched

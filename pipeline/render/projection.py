@@ -1,4 +1,4 @@
-"""The shot's camera as a pinhole projection in numpy (model.md section 7, frame format): what
+"""The shot's camera as a pinhole projection in numpy (model.md section 9, the EXR frame): what
 motion vectors and planar depth need, the same look_at and fov (along x) as the Mitsuba sensor."""
 
 from __future__ import annotations
