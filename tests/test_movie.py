@@ -136,3 +136,13 @@ def test_render_movie_runs_the_movie_finisher_on_the_frames(rendered, tmp_path, 
     assert str(folder / "tiny.mp4") in capsys.readouterr().out
     _, pictures, info = decode(folder / "tiny.mov")
     assert len(pictures) == 3 and info["rate"] == 25
+
+
+def test_a_shot_file_means_its_default_output_folder(rendered, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    shutil.copytree(rendered, tmp_path / "outputs" / "tiny", ignore=shutil.ignore_patterns("*.mp4", "*.mov"))
+    (tmp_path / "tiny.toml").write_text(TINY)
+    assert main(["movie", "tiny.toml", "--no-mov"]) == 0
+    assert capsys.readouterr().out.split() == ["outputs/tiny/tiny.mp4"]
+    assert main(["movie", "tiny.toml", "--no-mov", "--no-mp4"]) == 2  # nothing asked for: one line
+    assert "nothing to write" in capsys.readouterr().err

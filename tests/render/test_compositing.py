@@ -295,3 +295,16 @@ def test_the_estimates_count_the_passes_channels_and_the_id_pass(tmp_path):
     assert extra == pixels * (16 * RENDER_BYTES_PER_PIXEL_CHANNEL + ID_SUBSAMPLES**2 * ID_BYTES_PER_SAMPLE)
     assert frame_bytes(both) - frame_bytes(plain) == pixels * 16 * 4  # 4 vectors + 12 Cryptomatte, float32
     assert plain.render_key("s") != both.render_key("s") != wall_shot(cryptomatte=True).render_key("s")
+
+
+def test_the_passes_are_refused_in_the_scalar_variant_in_one_line(tmp_path, capsys):
+    from pipeline.cli import main
+
+    shot = tmp_path / "s.toml"
+    shot.write_text('[shot]\nname = "s"\nframes = 2\n[surface]\ntexture = "brick"\nsize = [0.2, 0.2]\n'
+                    '[droplets]\ncount = 2\n[trail]\nresolution = 64\n')
+    args = ["render", str(shot), "--out", str(tmp_path / "o"), "--variant", "scalar", "--resolution", "32x18"]
+    assert main([*args, "--cryptomatte"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "render.cryptomatte" in err and "scalar" in err
+    assert not (tmp_path / "o" / "frames").exists()
