@@ -308,3 +308,22 @@ def test_the_passes_are_refused_in_the_scalar_variant_in_one_line(tmp_path, caps
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "render.cryptomatte" in err and "scalar" in err
     assert not (tmp_path / "o" / "frames").exists()
+
+
+@pytest.mark.parametrize("geometry", ["caps", "spheres", "mesh"])
+def test_the_id_pass_names_the_drop_each_sample_sees_in_every_geometry(render_variant, tmp_path, geometry):
+    from pipeline.render.idpass import SURFACE, trace_primary
+    from pipeline.render.loop import ShotRenderer
+
+    shot = wall_shot(droplet_geometry=geometry)
+    paths = write_tracks(tmp_path / "sim", shot)
+    renderer = ShotRenderer(shot, paths, [3], render_variant)
+    renderer.update(3)
+    labels = trace_primary(renderer.scene, False, renderer.pool_size).labels()
+    live = [i for i in TRACKS if TRACKS[i][2] is not None]  # pool slots in table order: 7, 9, 11
+    for slot, i in enumerate(live):
+        foot = place_droplets(shot, [TRACKS[i][2]], [RADII[i]])["position"][0]
+        x, y = (int(c) for c in pinhole(shot, foot))
+        assert (labels[y, x] == slot).all(), f"{geometry}: drop {i} at its centre"
+    assert (labels[10, RES[0] // 2] == SURFACE).all()
+    assert set(np.unique(labels)) == {-1, SURFACE, 0, 1, 2}  # -1: beside the wall (fit framing)
