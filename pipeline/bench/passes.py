@@ -53,12 +53,16 @@ def bench_passes(shot_path: Path, resolution=RESOLUTION, frames: int = FRAMES, s
         "    the passes alone (mean per frame): ID pass {id:.3f} s, motion vectors {motion:.3f} s, "
         "Cryptomatte {crypto:.3f} s".format(**own)
     )
+    extra = sum(own.values())
+    print(f"    beauty alone + the passes alone: {(alone + extra) / alone:.3f}x (steadier than the loop's ratios)")
     print("  goal: motion vectors and Cryptomatte together within 1.3x of the beauty alone")
     return seconds
 
 
 def _pass_seconds(shot, renderer, frames, spp: int) -> dict[str, float]:
     """Seconds per frame of the ID pass, and of motion vectors and Cryptomatte given it."""
+    import drjit as dr
+
     from ..render.idpass import frame_samples
     from ..render.outputs import OUTPUTS, FrameContext
 
@@ -70,7 +74,7 @@ def _pass_seconds(shot, renderer, frames, spp: int) -> dict[str, float]:
             neighbour=renderer.frame_data, plan=getattr(renderer, "plan", None),
         )
         for key, step in (
-            ("id", lambda ctx=ctx: frame_samples(ctx)),
+            ("id", lambda ctx=ctx: (frame_samples(ctx), dr.sync_thread())),  # drjit launches asynchronously
             ("motion", lambda ctx=ctx: OUTPUTS["motion"].compute(ctx)),
             ("crypto", lambda ctx=ctx: (OUTPUTS["cryptomatte"].compute(ctx), OUTPUTS["cryptomatte"].header(ctx))),
         ):
