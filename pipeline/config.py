@@ -313,6 +313,9 @@ class RenderSection(_Section):
     """Path depth; light through a droplet and back needs at least 8."""
     aovs: bool = False
     """Also write depth (Z), normals (N), albedo and a droplet mask into each EXR."""
+    ray_depth: bool = False
+    """With aovs, also write the distance along each pixel's camera ray as `depth.T` (float32), beside
+    the planar depth Z (distance along the camera's view axis)."""
     denoise: bool = False
     """Denoise each frame with Intel Open Image Denoise (albedo and normal AOVs as guides); the
     noisy beauty stays in the EXR as the layer `noisy`."""
@@ -331,8 +334,6 @@ class RenderSection(_Section):
     cryptomatte: bool = False
     """Also write Cryptomatte mattes (Psyop spec 1.1, layer `CryptoObject`, six ranks):
     `drop_<id>` per drop (ids stable over the shot), `surface`, `pane`, `backplate`."""
-    ray_depth: bool = False
-    """With aovs: also write the distance along the ray as `depth.T` (float32) beside the planar `Z`."""
 
     @model_validator(mode="after")
     def _ray_depth_needs_aovs(self) -> RenderSection:

@@ -10,13 +10,23 @@ samples (box filter), like the beauty's edge pixels.
 
 from __future__ import annotations
 
+import math
+
 import drjit as dr
 import mitsuba as mi
 import numpy as np
 
 from ..config import Shot
+from .camera import camera_placement, look_at_matrix
 from .idpass import PrimarySamples
-from .projection import camera_projection
+
+
+def camera_projection(shot: Shot) -> tuple[np.ndarray, float]:
+    """(world -> camera 4x4, tan of half the horizontal fov) of the shot's sensor. Camera space is
+    its look_at frame: +x points left in the image, +y up, +z along the view."""
+    place = camera_placement(shot)
+    to_world = look_at_matrix(place.origin, place.target, place.up)
+    return np.linalg.inv(to_world), math.tan(math.radians(shot.camera.fov) / 2)
 
 
 def displacements(

@@ -1,11 +1,9 @@
-"""The AOVs (render.aovs): planar depth Z (distance along the view axis, header
-`depthConvention = "planar"`; the ray distance `depth.T` too with render.ray_depth), shading
-normals N and first-hit albedo, named by the one table in `render.channels` (the `aov`
-integrator's order)."""
+"""The AOVs (render.aovs): planar depth Z (distance along the camera's view axis, metres; inf where
+nothing is hit; header `depthConvention = "planar"`), the ray distance `depth.T` with
+render.ray_depth, shading normals N and first-hit albedo, named by the one table in
+`render.channels` (the `aov` integrator's order)."""
 
 from __future__ import annotations
-
-from typing import Any
 
 import numpy as np
 
@@ -20,8 +18,8 @@ ALBEDO = tuple(Channel(f"albedo.{c}", np.float16) for c in "RGB")
 MIN_COVERAGE = 1e-4
 
 
-def z_channel(depth: np.ndarray, alpha: np.ndarray) -> np.ndarray:
-    """Mean ray distance of a pixel's hits, inf where nothing is hit. The film averages depth over
+def hit_depth(depth: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Mean `depth` AOV of a pixel's hits, inf where nothing is hit. The film averages depth over
     all of a pixel's samples, misses counting 0: dividing by the coverage (alpha) gives the mean
     over the hits."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -38,18 +36,20 @@ class Aovs(Output):
         return DEPTH + (RAY_DEPTH if shot.render.ray_depth else ()) + NORMAL + ALBEDO
 
     def compute(self, ctx: FrameContext) -> dict[str, np.ndarray]:
-        from ..projection import planar_factor
+        from ..camera import NEAR_CLIP, pixel_view_cosines
 
-        ray = z_channel(ctx.aov("depth")[..., 0].astype(np.float32), ctx.image[..., 3])
-        # Mitsuba's depth AOV is the distance along each ray; compositing tools read Z as the
-        # distance along the view axis (planar), which a flat wall keeps constant across the frame.
-        out = {DEPTH[0].name: (ray * planar_factor(ctx.shot)).astype(np.float32)}
+        # Mitsuba's `depth` is the distance from the near plane along the ray, already the mean
+        # over the pixel's hits (alpha-divided): the pixel's cosine applies to it once, and the
+        # near plane adds NEAR_CLIP along the axis (NEAR_CLIP / cos along the ray); inf stays inf.
+        t = hit_depth(ctx.aov("depth")[..., 0].astype(np.float32), ctx.image[..., 3]).astype(np.float64)
+        cos = pixel_view_cosines(ctx.shot)
+        out = {DEPTH[0].name: (t * cos + NEAR_CLIP).astype(np.float32)}
         if ctx.shot.render.ray_depth:
-            out[RAY_DEPTH[0].name] = ray
+            out[RAY_DEPTH[0].name] = (t + NEAR_CLIP / cos).astype(np.float32)
         for table, name in ((NORMAL, "normal"), (ALBEDO, "albedo")):
             data = ctx.aov(name)
             out.update({c.name: data[..., i].astype(c.dtype) for i, c in enumerate(table)})
         return out
 
-    def header(self, ctx: FrameContext) -> dict[str, Any]:
+    def header(self, ctx: FrameContext) -> dict[str, str]:
         return {"depthConvention": "planar"}
