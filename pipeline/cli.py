@@ -41,7 +41,7 @@ def check_resources(
     from .resources import check_disk, check_memory, render_estimate, simulation_estimate
 
     check_memory(simulation_estimate(shot), "simulate", source=source)
-    check_disk(shot, out.root, frames, source=source)
+    check_disk(shot, out.root, frames, source=source, render=render)
     if render:
         check_memory(render_estimate(shot), "render", source=source)
 
@@ -254,6 +254,9 @@ def _render_overrides(shot: Shot, args: argparse.Namespace) -> Shot:
         overrides["variant"] = args.variant
     if getattr(args, "denoise", None) is not None:  # part of the render key: toggling it re-renders
         overrides["denoise"] = args.denoise
+    for key in ("motion_vectors", "cryptomatte"):  # compositing passes, also in the render key
+        if getattr(args, key, None) is not None:
+            overrides[key] = getattr(args, key)
     if not overrides:
         return shot
     try:
@@ -301,6 +304,12 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
 
         oidn_version()
     variant = choose_variant(shot.render.variant)
+    passes = [k for k in ("motion_vectors", "cryptomatte") if getattr(shot.render, k)]
+    if passes and variant.startswith("scalar"):
+        raise InputError(
+            f"render.{passes[0]}: the ID pass it needs traces rays in a JIT variant (llvm or cuda), "
+            f"not {variant} (`droplets doctor` says why llvm is not usable)"
+        )
     if not given.is_dir() and args.sim is None:
         ensure_simulation(shot, sim, max(frames), progress)
         return RenderJob(shot, frames, variant, sim, out)
@@ -320,6 +329,7 @@ def cmd_render(args: argparse.Namespace) -> int:
     result = render_shot(
         job.shot, job.out, job.frames, job.variant, overwrite=args.overwrite, preview=args.preview,
         progress=_progress_bar(f"render {job.shot.shot.name}"), sim=job.sim,
+        finish=("movie",) if args.movie else (),
     )
     per_frame = sum(result.seconds) / max(len(result.seconds), 1)
     denoising = (
@@ -333,6 +343,35 @@ def cmd_render(args: argparse.Namespace) -> int:
     )
     if result.contact_sheet is not None:
         print(result.contact_sheet)
+    for movie in result.finished.get("movie", []):
+        print(movie)
+    return 0
+
+
+def cmd_movie(args: argparse.Namespace) -> int:
+    from .movie import movie_source, write_movies
+
+    given: Path = args.target
+    if given.is_dir():
+        paths = ShotPaths(given)
+        if not paths.shot_file.is_file():
+            raise InputError(f"{given}: not a shot's output folder (no shot.toml; render the shot first)")
+        shot = load_shot(paths.shot_file, texture_required=False)
+    else:
+        shot = load_shot(given)
+        paths = shot_paths(shot.shot.name, None)
+    if not (args.mp4 or args.mov or args.gif):
+        raise InputError("movie: nothing to write (--no-mp4 and --no-mov without --gif)")
+    frames = parse_frames(args.frames, shot.shot.frames)
+    source = movie_source(paths, shot.shot.name, shot.shot.fps, frames)
+    out = args.out if args.out is not None else paths.root
+    written = write_movies(
+        source, out, exposure=args.exposure, mp4=args.mp4, mov=args.mov, gif=args.gif,
+        gif_long_side=args.gif_size, progress=_progress_bar(f"movie {shot.shot.name}"),
+    )
+    for path in (written.mp4, written.mov, written.gif):
+        if path is not None:
+            print(path)
     return 0
 
 
@@ -384,11 +423,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--overwrite", action="store_true", help="render frames that already exist again")
     p.add_argument("--preview", action="store_true", help="also write sRGB PNG previews and a contact sheet")
     p.add_argument(
+        "--movie", action="store_true", help="also encode the frames (MP4 and ProRes MOV, as `droplets movie`)"
+    )
+    p.add_argument(
         "--denoise", action=argparse.BooleanOptionalAction, default=None,
         help="denoise frames with Intel Open Image Denoise, keeping the noisy beauty as the EXR layer "
         "`noisy` (default: the shot's render.denoise)",
     )
+    p.add_argument(
+        "--motion-vectors", dest="motion_vectors", action=argparse.BooleanOptionalAction, default=None,
+        help="write forward/backward motion vectors from the simulation (default: render.motion_vectors)",
+    )
+    p.add_argument(
+        "--cryptomatte", action=argparse.BooleanOptionalAction, default=None,
+        help="write Cryptomatte mattes per drop, surface, pane, backplate (default: render.cryptomatte)",
+    )
     p.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("movie", help="encode rendered frames: H.264 MP4 for review, ProRes 4444 MOV, GIF")
+    p.add_argument(
+        "target", type=Path, metavar="OUTDIR|SHOT", help="a shot's output folder, or a shot file (its default folder)"
+    )
+    p.add_argument("--frames", metavar="RANGE", help="frames to encode: 1-48 or 1,5,9-12 (default: all the shot's)")
+    p.add_argument("--exposure", type=float, default=0.0, metavar="STOPS", help="exposure in stops (default 0)")
+    p.add_argument("--mp4", action=argparse.BooleanOptionalAction, default=True, help="H.264 review MP4")
+    p.add_argument("--mov", action=argparse.BooleanOptionalAction, default=True, help="ProRes 4444 MOV with alpha")
+    p.add_argument("--gif", action="store_true", help="also a small animated GIF (for pages)")
+    p.add_argument("--gif-size", type=_positive_int, default=320, metavar="PX", help="GIF long side (default 320)")
+    p.add_argument("--out", type=Path, help="where the movies go (default: the shot's output folder)")
+    p.set_defaults(func=cmd_movie)
 
     p = sub.add_parser("doctor", help="print the variants, LLVM, GPU, threads and versions found")
     p.set_defaults(func=cmd_doctor)

@@ -118,8 +118,8 @@ def test_the_enabled_outputs_and_their_channels_follow_the_render_keys(tmp_path)
 
 def test_finishers_run_after_those_they_read():
     assert [f.name for f in outputs.finishers(["contact_sheet"])] == ["previews", "contact_sheet"]
-    with pytest.raises(KeyError, match="movie"):
-        outputs.finishers(["movie"])
+    with pytest.raises(KeyError, match="nonesuch"):
+        outputs.finishers(["nonesuch"])
 
 
 def test_a_clean_render_prints_nothing_on_stderr_but_its_bar(tmp_path, capfd, render_variant):

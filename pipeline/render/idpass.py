@@ -1,0 +1,138 @@
+"""The ID pass: which object each primary-ray sample sees first (model.md section 9, the EXR
+frame's compositing passes). n x n stratified rays per pixel through the sensor (box filter: a
+sample belongs to one pixel), each labelled with the drop it hits (its pool slot, so the k-th
+live drop of the frame's table) or the surface, pane or backplate. Motion vectors and
+Cryptomatte read the samples; Mitsuba's own `shape_index` AOV is filtered, meaningless at edges.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import drjit as dr
+import mitsuba as mi
+import numpy as np
+
+from .geometries.base import DROPS_MESH_ID
+from .geometries.spheres import DROP_PREFIX
+from .pane import BACKGROUND_ID
+from .scene import SURFACE_ID
+
+# Labels of samples that see no drop (drops are their pool slot, 0, 1, ...).
+NOTHING, SURFACE, PANE, BACKPLATE = -1, -2, -3, -4
+NAMES = {SURFACE: "surface", PANE: "pane", BACKPLATE: "backplate"}
+_MESH = -100  # lookup-table marker: the merged drop mesh, the slot comes from the triangle
+# Samples per pixel side: 4 x 4 = 16 samples, coverage in steps of 1/16 (a matte's edge).
+ID_SUBSAMPLES = 4
+# Device memory per sample while a frame's pass is alive: label (4 B) and hit point (12 B), plus
+# the ray, intersection and per-sample vectors of the motion pass in flight and the Cryptomatte
+# ranking's sorted copies: peak 46 B measured at 1280x720 (default shot), so 64 B bounds it.
+ID_BYTES_PER_SAMPLE = 64
+
+
+@dataclass
+class PrimarySamples:
+    """The traced samples of one frame, kept on the device (drjit arrays, lane = pixel * n^2 + s)."""
+
+    width: int
+    height: int
+    n: int
+    """Samples per pixel side."""
+    p: mi.Point3f
+    """World position of each sample's first hit (0 where nothing is hit)."""
+    label: mi.Int32
+    """Drop slot (>= 0) or SURFACE, PANE, BACKPLATE, NOTHING."""
+
+    @property
+    def samples(self) -> int:
+        return self.n * self.n
+
+    def labels(self) -> np.ndarray:
+        """(H, W, n^2) int32 labels."""
+        return np.array(self.label, dtype=np.int32).reshape(self.height, self.width, self.samples)
+
+    def pixel_mean(self, value: mi.Float) -> np.ndarray:
+        """(H, W) float32: the mean of a per-sample value over each pixel's samples (box filter)."""
+        return np.array(dr.block_sum(value, self.samples), dtype=np.float32).reshape(self.height, self.width) / (
+            self.samples
+        )
+
+
+def _label_table(scene: mi.Scene, pane: bool, pool: int) -> tuple[np.ndarray, int]:
+    """(lookup from a shape's registry id to its label, triangles per drop of the merged mesh)."""
+    entries: dict[int, int] = {}
+    per_drop = 1
+    for shape in scene.shapes():
+        key = int(np.array(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape)))[0])
+        name = shape.id()
+        if name == SURFACE_ID:
+            entries[key] = PANE if pane else SURFACE
+        elif name == BACKGROUND_ID:
+            entries[key] = BACKPLATE
+        elif name == DROPS_MESH_ID:
+            entries[key] = _MESH
+            per_drop = max(1, shape.face_count() // max(pool, 1))
+        elif name.startswith(DROP_PREFIX) and name[len(DROP_PREFIX):].isdigit():
+            entries[key] = int(name[len(DROP_PREFIX):])
+    table = np.full(max(entries, default=0) + 1, NOTHING, dtype=np.int32)
+    for key, label in entries.items():
+        table[key] = label
+    return table, per_drop
+
+
+def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSAMPLES) -> PrimarySamples:
+    """Trace n x n stratified primary rays per pixel (centre of the lens) and label each hit.
+
+    pane: the surface is a glass pane (named `pane`, not `surface`). pool_size: drops in the
+    pool (a merged mesh holds pool_size drops of equal triangle count, in slot order)."""
+    if not dr.is_jit_v(mi.Float):
+        raise ValueError("the ID pass needs a JIT variant (llvm or cuda), not scalar")
+    sensor = scene.sensors()[0]
+    width, height = (int(x) for x in sensor.film().crop_size())
+    idx = dr.arange(mi.UInt32, width * height * n * n)
+    sub = idx % (n * n)
+    pixel = idx // (n * n)
+    px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
+    py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
+    # The preliminary intersection (distance, shape, triangle) is all the pass needs: a full
+    # SurfaceInteraction per sample would hold ~40 floats (2 GB at 1280x720 x 16 samples).
+    hit = scene.ray_intersect_preliminary(ray, coherent=True)
+    table, per_drop = _label_table(scene, pane, pool_size)
+    key = dr.reinterpret_array(mi.UInt32, hit.shape)
+    valid = hit.is_valid() & (key < len(table))
+    label = dr.gather(mi.Int32, mi.Int32(table), key, valid)
+    label = dr.select(valid, label, NOTHING)
+    label = dr.select(label == _MESH, mi.Int32(hit.prim_index // per_drop), label)
+    p = mi.Point3f(dr.select(valid, ray.o + ray.d * hit.t, 0.0))
+    dr.eval(label, p)  # one kernel; the rays and intersections are freed here
+    return PrimarySamples(width, height, n, p, label)
+
+
+def frame_samples(ctx) -> PrimarySamples:
+    """The ID pass of the frame a FrameContext is at, traced once and shared by the outputs that
+    read it (motion vectors and Cryptomatte)."""
+    cached = getattr(ctx, "_primary_samples", None)
+    if cached is None:
+        renderer = ctx.renderer
+        cached = trace_primary(renderer.scene, ctx.shot.surface.material == "pane", renderer.pool_size)
+        ctx._primary_samples = cached
+    return cached
+
+
+def live_drops(table: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(ids, positions) of a droplet table's live drops in pool-slot order (the order the scene
+    places them: render/frame.py keeps the table's order of the live rows)."""
+    alive = np.asarray(table["alive"], dtype=bool)
+    return np.asarray(table["id"])[alive], np.asarray(table["position"], np.float64)[alive].reshape(-1, 3)
+
+
+def scene_objects(scene: mi.Scene, pane: bool) -> tuple[int, ...]:
+    """The named non-drop labels this scene has (SURFACE or PANE, BACKPLATE)."""
+    ids = {shape.id() for shape in scene.shapes()}
+    present = []
+    if SURFACE_ID in ids:
+        present.append(PANE if pane else SURFACE)
+    if BACKGROUND_ID in ids:
+        present.append(BACKPLATE)
+    return tuple(present)
