@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -99,25 +100,30 @@ def _progress_bar(desc: str) -> Callable[[int, int], None]:
 
 
 def parse_frames(text: str | None, total: int) -> list[int]:
-    """`--frames` as 1-based frame numbers: 'A-B', 'N' or 'A,B,C-D'; default all of the shot's."""
+    """`--frames` as farms write them (fileseq's syntax): '1-100', '1-100x5' (every 5th), '1,5,9'
+    and combinations ('1-5x2,10,20-22'), 1-based; sorted, each once; default all of the shot's."""
+    from fileseq import FrameSet, ParseException
+
     if text is None:
         return list(range(1, total + 1))
-    frames: set[int] = set()
-    for part in text.split(","):
-        lo, sep, hi = part.strip().partition("-")
-        try:
-            a = int(lo)
-            b = int(hi) if sep else a
-        except ValueError:
-            raise InputError(
-                f"--frames: cannot read {text!r} (expected e.g. 1-48 or 3 or 1,5,9-12)"
-            ) from None
-        if a < 1 or b < a:
+    hint = "expected e.g. 1-48, 1-48x4, 3 or 1,5,9-12"
+    try:
+        frame_set = FrameSet(text.replace(" ", ""))
+        numbers = list(frame_set)
+    except (ParseException, ValueError, TypeError, OverflowError):
+        raise InputError(f"--frames: cannot read {text!r} ({hint})") from None
+    if not numbers or any(int(f) != f for f in numbers):
+        raise InputError(f"--frames: cannot read {text!r} ({hint}; whole frame numbers)")
+    for part in text.split(","):  # fileseq reads '5-2' as 5, 4, 3, 2: we keep ranges ascending
+        bounds = re.match(r"\s*(\d+)-(\d+)", part)
+        if bounds and int(bounds[2]) < int(bounds[1]):
             raise InputError(f"--frames: bad range {part.strip()!r} (frames start at 1, ranges ascend)")
-        if b > total:
-            raise InputError(f"--frames: frame {b} is past the shot's last frame {total}")
-        frames.update(range(a, b + 1))
-    return sorted(frames)
+    frames = sorted({int(f) for f in numbers})
+    if frames[0] < 1:
+        raise InputError(f"--frames: bad range {text!r} (frames start at 1, ranges ascend)")
+    if frames[-1] > total:
+        raise InputError(f"--frames: frame {frames[-1]} is past the shot's last frame {total}")
+    return frames
 
 
 def parse_resolution(text: str) -> tuple[int, int]:

@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import json
 import os
+import re
+import socket
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -18,11 +20,47 @@ import numpy as np
 import OpenEXR
 
 
+# A temporary file is `.<name>~<host>~<pid>.partial`: one per process, so processes (farm workers,
+# two renders into one folder) never write or delete each other's, and the owner can be told.
+_PARTIAL = re.compile(r"^\.(?P<target>.+)~(?P<host>[^~/]+)~(?P<pid>\d+)\.partial$")
+
+
+def partial_path(path: Path) -> Path:
+    """This process's temporary name for `path` (see _PARTIAL)."""
+    return path.with_name(f".{path.name}~{socket.gethostname()}~{os.getpid()}.partial")
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's live process
+        return True
+    return True
+
+
+def remove_stale_partials(folder: Path) -> list[Path]:
+    """Remove the temporary files in `folder` left by killed processes of this host (their pid is
+    gone); a live process's, another host's and foreign files are left alone. Returns the removed."""
+    removed = []
+    if not folder.is_dir():
+        return removed
+    host = socket.gethostname()
+    for tmp in folder.glob(".*.partial"):
+        match = _PARTIAL.match(tmp.name)
+        if match is None or match["host"] != host or _pid_alive(int(match["pid"])):
+            continue
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
 @contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it over `path` only if the block succeeds."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.partial")
+    tmp = partial_path(path)
     try:
         yield tmp
         os.replace(tmp, path)

@@ -23,7 +23,7 @@ import numpy as np
 
 from .. import __version__
 from ..config import Shot
-from ..io.images import read_exr, read_exr_header, to_srgb8, write_exr, write_png
+from ..io.images import read_exr, read_exr_header, remove_stale_partials, to_srgb8, write_exr, write_png
 from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
 
 REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
@@ -425,7 +425,6 @@ def _previews_for(shot: Shot, paths: ShotPaths, frames: Sequence[int]) -> list[P
 
 
 def _remove_stale_partials(paths: ShotPaths) -> None:
-    """A killed render leaves its temporary `.NAME.partial` behind: never a frame, safe to drop."""
-    if paths.frames.is_dir():
-        for tmp in paths.frames.glob(".*.partial"):
-            tmp.unlink(missing_ok=True)
+    """A killed render leaves its temporary file behind: drop those of dead processes of this host
+    only, never a peer's (farm workers and other renders write into the same folder)."""
+    remove_stale_partials(paths.frames)

@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 from ..config import Shot
 from ..io.images import write_text
+from ..io.locks import file_lock
 from ..io.simframes import (
     ShotPaths,
     read_manifest,
@@ -87,8 +88,14 @@ def simulate_shot(
 def ensure_simulation(
     shot: Shot, paths: ShotPaths, frames: int, progress: Callable[[int, int], None] | None = None
 ) -> bool:
-    """Simulate unless current output for at least `frames` frames exists; True if it simulated."""
+    """Simulate unless current output for at least `frames` frames exists; True if it simulated.
+
+    Under a lock on `<out>/.simulate.lock`: of several renders started at once into one folder,
+    one simulates and the others wait for it, then find the simulation current."""
     if simulation_is_current(shot, paths, frames):
         return False
-    simulate_shot(shot, paths, max(frames, shot.shot.frames), progress)
+    with file_lock(paths.root / ".simulate.lock"):
+        if simulation_is_current(shot, paths, frames):
+            return False
+        simulate_shot(shot, paths, max(frames, shot.shot.frames), progress)
     return True
