@@ -27,6 +27,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
+    return value
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse, but a usage error is one line like every other error (option and reason)."""
 
@@ -316,26 +326,78 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
     return RenderJob(shot, frames, variant, sim, out)
 
 
-def cmd_render(args: argparse.Namespace) -> int:
-    from .render.loop import render_shot
+def _shot_namespaces(args: argparse.Namespace) -> list[argparse.Namespace]:
+    """One namespace per SHOT of `droplets render a.toml b.toml`; with several, `--out DIR` puts
+    each shot in DIR/<shot name>."""
+    if len(args.shot) == 1:
+        return [argparse.Namespace(**{**vars(args), "shot": args.shot[0]})]
+    if args.sim is not None:
+        raise InputError("--sim: names one simulation; render several shots without it")
+    spaces, names = [], {}
+    for given in args.shot:
+        out = args.out
+        if out is not None:
+            name = load_shot(given / "shot.toml" if given.is_dir() else given, texture_required=False).shot.name
+            out = Path(args.out) / name
+        space = argparse.Namespace(**{**vars(args), "shot": given, "out": out})
+        key = str(out if out is not None else given)
+        if key in names:
+            raise InputError(f"{given}: renders into the same folder as {names[key]} (a shot twice?)")
+        names[key] = given
+        spaces.append(space)
+    return spaces
 
-    job = prepare_render(args, progress=_progress_bar(f"simulate {args.shot.stem}"))
-    result = render_shot(
-        job.shot, job.out, job.frames, job.variant, overwrite=args.overwrite, preview=args.preview,
-        progress=_progress_bar(f"render {job.shot.shot.name}"), sim=job.sim,
-    )
-    per_frame = sum(result.seconds) / max(len(result.seconds), 1)
-    denoising = (
-        f", {sum(result.denoise_seconds) / len(result.denoise_seconds):.2f} s of it denoising"
-        if result.denoise_seconds else ""
-    )
-    print(
-        f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
-        f"({per_frame:.2f} s/frame{denoising}, {job.variant}), {len(result.skipped)} already there"
-        + (f", {len(result.stale)} made from other settings rendered again" if result.stale else "")
-    )
-    if result.contact_sheet is not None:
-        print(result.contact_sheet)
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .farm.cluster import open_runner
+    from .farm.queue import ShotJob, run_queue
+
+    jobs = []
+    for space in _shot_namespaces(args):
+        job = prepare_render(space, progress=_progress_bar(f"simulate {space.shot.stem}"))
+        jobs.append(ShotJob(job.shot, job.sim, job.out, job.frames, job.variant, args.frames or "all"))
+    tls = {"tls_ca_file": args.tls_ca_file, "tls_cert": args.tls_cert, "tls_key": args.tls_key}
+    names = ", ".join(j.shot.shot.name for j in jobs)
+    with open_runner(
+        args.workers, args.scheduler, args.scheduler_file, tls, jobs[0].variant, args.retries
+    ) as runner:
+        queue = run_queue(
+            jobs, runner, chunk=args.chunk, retries=args.retries, overwrite=args.overwrite,
+            worker_failures=args.worker_failures if runner.remote or args.workers else None,
+            progress=_progress_bar(f"render {names}"),
+        )
+    for result in queue.jobs:
+        job = result.job
+        if args.preview:
+            from .render.loop import _previews_for, contact_sheet
+
+            previews = _previews_for(job.shot, job.out, job.frames)
+            sheet = contact_sheet(previews, job.out.frames / f"{job.shot.shot.name}.contact.png")
+        per_frame = sum(result.seconds) / max(len(result.seconds), 1)
+        denoising = (
+            f", {sum(result.denoise_seconds) / len(result.denoise_seconds):.2f} s of it denoising"
+            if result.denoise_seconds else ""
+        )
+        print(
+            f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
+            f"({per_frame:.2f} s/frame{denoising}, {job.variant}, {runner.name}), "
+            f"{len(result.skipped)} already there"
+            + (f", {len(result.stale)} made from other settings rendered again" if result.stale else "")
+        )
+        if args.preview and sheet is not None:
+            print(sheet)
+    for worker, frames in queue.excluded_workers.items():
+        print(f"droplets: worker {worker} was given no more frames after failing {', '.join(frames)}", file=sys.stderr)
+    if queue.failed:
+        listed = "; ".join(f"{shot} {frame} ({error})" for shot, frame, error in queue.failed[:5])
+        more = f" and {len(queue.failed) - 5} more" if len(queue.failed) > 5 else ""
+        reports = ", ".join(str(r.report) for r in queue.jobs if r.failed)
+        print(
+            f"droplets: error: {len(queue.failed)} frames failed after {args.retries} retries: {listed}{more} "
+            f"(see {reports})",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -377,8 +439,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_preview)
 
     p = sub.add_parser("render", help="path-trace the simulated frames into EXR frames (Mitsuba 3)")
-    p.add_argument("shot", type=Path, metavar="SHOT", help="a shot file, or an output folder holding a simulation")
-    p.add_argument("--frames", metavar="RANGE", help="frames to render: 1-48, 7 or 1,5,9-12 (default: all)")
+    p.add_argument(
+        "shot", type=Path, metavar="SHOT", nargs="+",
+        help="shot files, or output folders holding a simulation (several: one queue)",
+    )
+    p.add_argument(
+        "--frames", metavar="RANGE", help="frames to render: 1-48, 1-48x4 (every 4th), 7 or 1,5,9-12 (default: all)"
+    )
     p.add_argument("--spp", type=_positive_int, metavar="N", help="samples per pixel (default: the shot's)")
     p.add_argument("--resolution", metavar="WxH", help="frame size in pixels, e.g. 640x360")
     p.add_argument("--variant", metavar="V", help="auto|cuda|llvm|scalar (default: the shot's, auto)")
@@ -390,6 +457,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--denoise", action=argparse.BooleanOptionalAction, default=None,
         help="denoise frames with Intel Open Image Denoise, keeping the noisy beauty as the EXR layer "
         "`noisy` (default: the shot's render.denoise)",
+    )
+    farm = p.add_argument_group("farm (default: render in this process)")
+    farm.add_argument("--workers", type=_positive_int, metavar="N", help="start a local Dask cluster of N workers")
+    farm.add_argument("--scheduler", metavar="ADDR", help="use the Dask scheduler at tcp://HOST:PORT or tls://...")
+    farm.add_argument("--scheduler-file", metavar="FILE", help="use the Dask scheduler a scheduler file names")
+    farm.add_argument("--tls-ca-file", metavar="FILE", help="TLS: the CA certificate (else Dask's config)")
+    farm.add_argument("--tls-cert", metavar="FILE", help="TLS: this client's certificate")
+    farm.add_argument("--tls-key", metavar="FILE", help="TLS: this client's private key")
+    farm.add_argument("--chunk", type=_positive_int, default=1, metavar="K", help="frames per task (default 1)")
+    farm.add_argument(
+        "--retries", type=_non_negative_int, default=2, metavar="N",
+        help="tries again a frame that raised, or whose worker died, N times (default 2)",
+    )
+    farm.add_argument(
+        "--worker-failures", type=_positive_int, default=3, metavar="N",
+        help="a worker that failed N different frames gets no more while others are healthy (default 3)",
     )
     p.set_defaults(func=cmd_render)
 

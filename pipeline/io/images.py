@@ -19,7 +19,6 @@ import colour
 import numpy as np
 import OpenEXR
 
-
 # A temporary file is `.<name>~<host>~<pid>.partial`: one per process, so processes (farm workers,
 # two renders into one folder) never write or delete each other's, and the owner can be told.
 _PARTIAL = re.compile(r"^\.(?P<target>.+)~(?P<host>[^~/]+)~(?P<pid>\d+)\.partial$")

@@ -1,0 +1,136 @@
+"""What runs where the frames are rendered (this process or a Dask worker): one frame task.
+
+A worker keeps the loaded scene of each shot it renders (`ShotRenderer`, keyed by the shot, its
+render key and the batch it was planned for), so many frames cost one scene build and in-place
+updates (docs: platform.md "Render many frames from one scene"). Each frame is tried on its own:
+a frame that raises is returned with its error and traceback, the task goes on with the next one.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import sys
+import time
+import traceback
+from collections import OrderedDict
+from dataclasses import dataclass
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from ..config import Shot
+from ..io.simframes import ShotPaths
+
+# Scenes kept per process: a queue of several shots alternates between them at most at chunk
+# boundaries; each scene holds its textures and kernels, so keep few.
+MAX_CACHED_RENDERERS = 2
+# Test hooks (never set in production; not command-line options a user could pass by accident):
+# frame numbers that always raise, and a worker that fails every frame it is given.
+FAIL_FRAMES_ENV = "_DROPLETS_TEST_FAIL_FRAMES"
+FAIL_WORKER_ENV = "_DROPLETS_TEST_FAIL_ALL"
+
+_RENDERERS: OrderedDict[tuple, Any] = OrderedDict()
+
+
+@dataclass(frozen=True)
+class FrameTask:
+    """Frames of one shot for one worker; `batch`: the frames the whole run renders of this shot
+    (a worker's scene is built for the batch, exactly as a local render of it would be)."""
+
+    shot: Shot
+    sim: str
+    """The simulation's output folder (shared by every worker: an absolute path)."""
+    out: str
+    """Where the frames go (absolute)."""
+    frames: tuple[int, ...]
+    batch: tuple[int, ...]
+    variant: str
+    overwrite: bool = False
+    attempt: int = 1
+
+
+def versions() -> dict[str, str]:
+    """The versions a frame depends on, of this process."""
+    from .. import __version__
+
+    found = {"python": sys.version.split()[0], "pipeline": f"droplets {__version__}"}
+    for dist in ("mitsuba", "drjit", "dask", "distributed", "numpy", "OpenEXR", "fileseq"):
+        try:
+            found[dist] = metadata.version(dist)
+        except metadata.PackageNotFoundError:
+            found[dist] = "missing"
+    return found
+
+
+def where() -> dict[str, Any]:
+    """This process: its Dask worker address ('local' outside a cluster), host and pid."""
+    try:
+        from distributed import get_worker
+
+        address = get_worker().address
+    except (ImportError, ValueError):
+        address = "local"
+    return {"worker": address, "host": socket.gethostname(), "pid": os.getpid()}
+
+
+def _renderer(task: FrameTask, render_key: str):
+    from ..render.loop import ShotRenderer
+
+    key = (task.shot.shot.name, render_key, task.variant, task.sim, task.batch)
+    if key in _RENDERERS:
+        _RENDERERS.move_to_end(key)
+        return _RENDERERS[key]
+    while len(_RENDERERS) >= MAX_CACHED_RENDERERS:
+        _RENDERERS.popitem(last=False)
+    renderer = ShotRenderer(task.shot, ShotPaths(Path(task.sim)), list(task.batch), task.variant)
+    _RENDERERS[key] = renderer
+    return renderer
+
+
+def _injected_failure(frame: int) -> None:
+    fail = {int(f) for f in os.environ.get(FAIL_FRAMES_ENV, "").split(",") if f.strip()}
+    if frame in fail or os.environ.get(FAIL_WORKER_ENV):
+        raise RuntimeError(f"injected failure of frame {frame} (test hook {FAIL_FRAMES_ENV}/{FAIL_WORKER_ENV})")
+
+
+def render_task(task: FrameTask) -> list[dict[str, Any]]:
+    """Render the task's frames; one record per frame: frame, status ('rendered', 'skipped' or
+    'failed'), seconds, spp, variant, attempt, error and log (failed only), worker, host, pid."""
+    from ..render.loop import frame_keys, render_shot
+
+    sim, out = ShotPaths(Path(task.sim)), ShotPaths(Path(task.out))
+    me = where()
+    records = []
+    keys = frame_keys(task.shot, sim)
+    for frame in task.frames:
+        record: dict[str, Any] = {
+            "frame": frame, **me, "spp": task.shot.render.spp, "variant": task.variant, "attempt": task.attempt,
+        }
+        started = time.perf_counter()
+        try:
+            _injected_failure(frame)
+            renderer = _renderer(task, keys.render)
+            result = render_shot(
+                task.shot, out, [frame], task.variant, overwrite=task.overwrite, sim=sim, renderer=renderer
+            )
+            record["status"] = "rendered" if result.rendered else "skipped"
+            if result.denoise_seconds:
+                record["denoiseSeconds"] = round(result.denoise_seconds[0], 4)
+        except Exception as exc:  # reported per frame; the queue retries it (bounded) elsewhere
+            # A scene that raised mid-update may be half-updated: build it again next time.
+            _RENDERERS.clear()
+            record["status"] = "failed"
+            record["error"] = (f"{type(exc).__name__}: {exc}".splitlines() or [type(exc).__name__])[0]
+            record["log"] = traceback.format_exc(limit=8)[-4000:]
+        record["seconds"] = round(time.perf_counter() - started, 4)
+        records.append(record)
+    return records
+
+
+def set_drjit_threads(threads: int) -> int:
+    """Dr.Jit's thread pool size for this process (its share of the host's cores)."""
+    import drjit as dr
+
+    dr.set_thread_count(max(1, int(threads)))
+    return dr.thread_count()
