@@ -1,0 +1,308 @@
+"""The farm (pipeline/farm, issue 16): frame ranges, per-process partial files, the simulation lock,
+and a shot's frames on a two-worker local Dask cluster: byte-identical to a local render, a worker
+killed mid-run, a frame that always fails, a worker that keeps failing, two renders at once.
+
+Tiny renders (48x27, 2 spp, seed = frame number); the cluster is started once for the module.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main, parse_frames
+from pipeline.config import InputError, load_shot
+from pipeline.io.images import partial_path, read_exr, remove_stale_partials
+from pipeline.io.simframes import ShotPaths
+
+ROOT = Path(__file__).resolve().parents[2]
+
+TINY = """
+[shot]
+name = "tiny"
+frames = 6
+seed = 2
+[surface]
+texture = "brick"
+size = [0.2, 0.2]
+[droplets]
+count = 6
+radius = [0.004, 0.008]
+[trail]
+resolution = 96
+[render]
+aovs = true
+"""
+RENDER_TINY = ["--resolution", "48x27", "--spp", "2"]
+# Rain adds drops frame by frame (alive: 6, 6, 7, 17, 23, 27), so a scene built for one frame
+# would hold too few: a frame depends on the batch its scene was planned for, and a worker's scene
+# must be planned for the whole run's frames, as a local render's is.
+RAIN = TINY.replace("[render]", '[physics]\nmodel = "physical"\n[rain]\nrate = 400\n[render]')
+
+
+# --- frame ranges ----------------------------------------------------------------------------
+
+
+def test_frame_ranges_as_farms_write_them():
+    assert parse_frames("1-100x5", 100) == list(range(1, 101, 5))
+    assert parse_frames("1,5,9", 9) == [1, 5, 9]
+    assert parse_frames("1-5x2,10,20-22", 30) == [1, 3, 5, 10, 20, 21, 22]
+    assert parse_frames("1-4,3-6", 6) == [1, 2, 3, 4, 5, 6]  # each frame once, in order
+    assert parse_frames(None, 3) == [1, 2, 3]
+    for bad, needle in [("x", "cannot read"), ("5-2", "ascend"), ("0-3", "start at 1"), ("1-9", "past"),
+                        ("1.5", "whole"), ("1-10x0", "cannot read"), ("", "cannot read")]:
+        with pytest.raises(InputError, match=needle) as err:
+            parse_frames(bad, 8)
+        assert str(err.value).startswith("--frames:") and "\n" not in str(err.value)
+
+
+def test_a_bad_range_is_one_line_naming_the_argument(tmp_path, capsys):
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    assert main(["render", str(shot), "--out", str(tmp_path / "o"), "--frames", "1-6x", *RENDER_TINY]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("droplets: error: --frames:"), err
+    assert not (tmp_path / "o").exists()
+
+
+# --- partial files and the simulation lock ---------------------------------------------------
+
+
+def test_only_a_dead_local_process_s_partial_files_are_removed(tmp_path):
+    target = tmp_path / "tiny.0001.exr"
+    mine = partial_path(target)
+    assert str(os.getpid()) in mine.name and socket.gethostname() in mine.name
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    host = socket.gethostname()
+    stale = tmp_path / f".tiny.0002.exr~{host}~{dead.pid}.partial"
+    live_peer = tmp_path / f".tiny.0003.exr~{host}~{os.getppid()}.partial"
+    other_host = tmp_path / f".tiny.0004.exr~elsewhere.example~{dead.pid}.partial"
+    foreign = tmp_path / ".tiny.0005.exr.partial"  # not our naming: not ours to judge
+    for p in (mine, stale, live_peer, other_host, foreign):
+        p.write_bytes(b"half a frame")
+    assert remove_stale_partials(tmp_path) == [stale]
+    assert all(p.exists() for p in (mine, live_peer, other_host, foreign))
+
+
+def test_a_second_simulation_waits_for_the_lock_then_finds_it_current(tmp_path):
+    from pipeline.io.locks import file_lock
+
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    out = tmp_path / "out"
+    code = (
+        "import sys; from pipeline.config import load_shot; from pipeline.io.simframes import ShotPaths;"
+        "from pipeline.sim.stage import ensure_simulation;"
+        f"print(ensure_simulation(load_shot({str(shot)!r}), ShotPaths(__import__('pathlib').Path({str(out)!r})), 6))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    with file_lock(out / ".simulate.lock"):  # a peer simulating
+        child = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, text=True)
+        time.sleep(4.0)
+        assert child.poll() is None and not (out / "sim").exists(), "simulated while a peer held the lock"
+        assert main(["simulate", str(shot), "--out", str(out)]) == 0  # the peer's simulation
+    assert child.communicate(timeout=120)[0].strip() == "False"  # found it current: no second one
+    assert child.returncode == 0
+
+
+# --- on a cluster ---------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def farm_sim(tmp_path_factory, render_variant):
+    """The tiny shot in the rain (48x27, 2 spp) simulated once; (shot, sim paths, variant)."""
+    folder = tmp_path_factory.mktemp("farm")
+    (folder / "tiny.toml").write_text(RAIN)
+    assert main(["simulate", str(folder / "tiny.toml"), "--out", str(folder / "sim")]) == 0
+    shot = load_shot(folder / "tiny.toml").with_overrides("render", resolution=(48, 27), spp=2)
+    return shot, ShotPaths(folder / "sim"), render_variant
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A two-worker local cluster whose workers import this checkout's `pipeline`."""
+    from pipeline.farm.cluster import open_runner
+
+    before = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join([str(ROOT), *([before] if before else [])])
+    try:
+        with open_runner(workers=2, retries=2) as runner:
+            yield runner
+    finally:
+        if before is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = before
+
+
+# Run on the workers (by value: a lambda pickles with its code; os.environ's bound methods would
+# pickle a copy of this process's environment).
+_setenv = lambda name, value: os.environ.__setitem__(name, value)  # noqa: E731
+_unsetenv = lambda name: os.environ.pop(name, None)  # noqa: E731
+
+
+def _job(farm_sim, out: Path, frames: list[int]):
+    from pipeline.farm.queue import ShotJob
+
+    shot, sim, variant = farm_sim
+    return ShotJob(shot, sim, ShotPaths(out), frames, variant, "test")
+
+
+def _local(farm_sim, out: Path, frames: list[int]) -> dict[int, bytes]:
+    from pipeline.render.loop import render_shot
+
+    shot, sim, variant = farm_sim
+    render_shot(shot, ShotPaths(out), frames, variant, sim=sim)
+    return {f: ShotPaths(out).frame("tiny", f).read_bytes() for f in frames}
+
+
+def _frames(out: Path, frames: list[int]) -> dict[int, bytes]:
+    return {f: ShotPaths(out).frame("tiny", f).read_bytes() for f in frames}
+
+
+@pytest.mark.slow
+def test_a_stepped_range_on_two_workers_is_byte_identical_to_a_local_render(tmp_path, farm_sim, cluster):
+    from pipeline.farm.queue import run_queue
+
+    frames = parse_frames("1-5x2", 6)
+    local = _local(farm_sim, tmp_path / "local", frames)
+    counts = []
+    result = run_queue([_job(farm_sim, tmp_path / "farm", frames)], cluster, progress=lambda d, t: counts.append((d, t)))
+    assert result.jobs[0].rendered == frames and not result.failed
+    assert _frames(tmp_path / "farm", frames) == local  # the files, headers and pixels alike
+    report = json.loads((tmp_path / "farm" / "frames" / "tiny.report.json").read_text())
+    workers = {report["frames"][f"{f:04d}"]["worker"] for f in frames}
+    assert len(workers) == 2, "both workers rendered"  # else the split was not tested
+    # First time, on every frame: a scene planned for too few drops raises and would pass on retry.
+    assert [report["frames"][f"{f:04d}"]["attempts"] for f in frames] == [1, 1, 1]
+    assert counts[0] == (0, 3) and counts[-1] == (3, 3) and [d for d, _ in counts] == sorted(d for d, _ in counts)
+    entry = report["frames"]["0003"]
+    assert entry["status"] == "rendered" and entry["spp"] == 2 and entry["attempts"] == 1 and entry["seconds"] > 0
+    assert {"python", "mitsuba", "drjit", "dask", "numpy", "pipeline"} <= set(report["versions"])
+    assert report["totals"]["rendered"] == 3 and report["totals"]["failed"] == 0
+    # A rerun renders only what is missing.
+    ShotPaths(tmp_path / "farm").frame("tiny", 3).unlink()
+    again = run_queue([_job(farm_sim, tmp_path / "farm", frames)], cluster)
+    assert again.jobs[0].rendered == [3] and again.jobs[0].skipped == [1, 5]
+    assert _frames(tmp_path / "farm", frames) == local
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_run_has_its_frames_rendered_elsewhere(tmp_path, farm_sim, cluster):
+    from pipeline.farm.queue import run_queue
+
+    frames = list(range(1, 7))
+    local = _local(farm_sim, tmp_path / "local", frames)
+    pids = cluster.client.run(os.getpid)
+    killed: list[int] = []
+
+    def kill_one(record):
+        if not killed:  # the first frame is back: both workers hold tasks now
+            victim = next(pid for addr, pid in pids.items() if addr != record["worker"])
+            os.kill(victim, signal.SIGKILL)
+            killed.append(victim)
+
+    result = run_queue([_job(farm_sim, tmp_path / "farm", frames)], cluster, on_record=kill_one)
+    assert killed and not result.failed
+    # A frame the killed worker had written but not reported comes back 'skipped' (on disk, current).
+    assert sorted(result.jobs[0].rendered + result.jobs[0].skipped) == frames
+    assert _frames(tmp_path / "farm", frames) == local  # none missing, none corrupt
+    for f in frames:
+        assert read_exr(ShotPaths(tmp_path / "farm").frame("tiny", f))[0]["RGBA"].shape == (27, 48, 4)
+    assert not list((tmp_path / "farm" / "frames").glob(".*.partial"))
+    cluster.client.wait_for_workers(2, timeout=120)  # the nanny restarts it, for the next tests
+
+
+@pytest.mark.slow
+def test_a_frame_that_always_fails_is_reported_after_its_retries(tmp_path, farm_sim, cluster):
+    from pipeline.farm.queue import run_queue
+    from pipeline.farm.worker import FAIL_FRAMES_ENV
+
+    cluster.client.run(_setenv, FAIL_FRAMES_ENV, "3")
+    try:
+        result = run_queue([_job(farm_sim, tmp_path / "farm", [1, 2, 3, 4])], cluster, retries=2, worker_failures=None)
+    finally:
+        cluster.client.run(_unsetenv, FAIL_FRAMES_ENV)
+    assert list(result.jobs[0].failed) == [3] and "injected failure" in result.jobs[0].failed[3]
+    assert result.jobs[0].rendered == [1, 2, 4]
+    report = json.loads((tmp_path / "farm" / "frames" / "tiny.report.json").read_text())
+    entry = report["frames"]["0003"]
+    assert entry["status"] == "failed" and entry["attempts"] == 3 and "injected failure" in entry["error"]
+    assert "Traceback" in entry["log"]
+    assert report["totals"]["failedFrames"] == [3] and report["totals"]["rendered"] == 3
+    assert not ShotPaths(tmp_path / "farm").frame("tiny", 3).exists()
+
+
+def test_the_command_exits_non_zero_naming_the_failed_frame(tmp_path, capsys, monkeypatch, render_variant):
+    from pipeline.farm.worker import FAIL_FRAMES_ENV
+
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    monkeypatch.setenv(FAIL_FRAMES_ENV, "2")
+    argv = ["render", str(shot), "--out", str(tmp_path / "o"), "--frames", "1-3", "--retries", "1", *RENDER_TINY]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "1 frames failed after 1 retries: tiny 2 (RuntimeError: injected failure" in err
+    frames = tmp_path / "o" / "frames"
+    assert sorted(p.name for p in frames.glob("*.exr")) == ["tiny.0001.exr", "tiny.0003.exr"]
+    report = json.loads((frames / "tiny.report.json").read_text())
+    assert report["frames"]["0002"]["attempts"] == 2 and report["frames"]["0002"]["worker"] == "local"
+    monkeypatch.delenv(FAIL_FRAMES_ENV)
+    assert main(argv) == 0  # the rerun renders only frame 2
+    assert "1 frames of tiny rendered" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_a_worker_that_keeps_failing_gets_no_more_frames(tmp_path, farm_sim, cluster):
+    from pipeline.farm.queue import TASKS_PER_WORKER, run_queue
+    from pipeline.farm.worker import FAIL_WORKER_ENV
+
+    bad = cluster.workers()[0]
+    cluster.client.run(_setenv, FAIL_WORKER_ENV, "1", workers=[bad])
+    records = []
+    try:
+        result = run_queue(
+            [_job(farm_sim, tmp_path / "farm", list(range(1, 7)))], cluster, retries=3, worker_failures=2,
+            on_record=records.append,
+        )
+    finally:
+        cluster.client.run(_unsetenv, FAIL_WORKER_ENV)
+    assert not result.failed and result.jobs[0].rendered == list(range(1, 7))
+    assert list(result.excluded_workers) == [bad]
+    on_bad = [r for r in records if r["worker"] == bad]
+    # Tasks already given to it when it was excluded still reach it; nothing after.
+    assert 2 <= len(on_bad) <= 2 + TASKS_PER_WORKER * 2 and all(r["status"] == "failed" for r in on_bad)
+
+
+@pytest.mark.slow
+def test_two_renders_of_different_ranges_at_once_into_one_folder(tmp_path, render_variant):
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    cmd = [sys.executable, "-m", "pipeline", "render", str(shot), "--out", str(out), *RENDER_TINY]
+    procs = [
+        subprocess.Popen([*cmd, "--frames", r], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for r in ("1-4", "3-6")
+    ]
+    outs = [p.communicate(timeout=300) for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], outs
+    frames = out / "frames"
+    assert sorted(p.name for p in frames.glob("*.exr")) == [f"tiny.{f:04d}.exr" for f in range(1, 7)]
+    for f in range(1, 7):
+        rgba = read_exr(frames / f"tiny.{f:04d}.exr")[0]["RGBA"]
+        assert rgba.shape == (27, 48, 4) and np.isfinite(rgba.astype(np.float32)).all()
+    assert not list(frames.glob(".*.partial"))
+    report = json.loads((frames / "tiny.report.json").read_text())
+    assert sorted(report["frames"]) == [f"{f:04d}" for f in range(1, 7)]  # both runs' entries kept
+    assert len(report["runs"]) == 2 and report["totals"]["failed"] == 0
