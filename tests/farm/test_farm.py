@@ -177,7 +177,8 @@ def test_a_stepped_range_on_two_workers_is_byte_identical_to_a_local_render(tmp_
     frames = parse_frames("1-5x2", 6)
     local = _local(farm_sim, tmp_path / "local", frames)
     counts = []
-    result = run_queue([_job(farm_sim, tmp_path / "farm", frames)], cluster, progress=lambda d, t: counts.append((d, t)))
+    progress = lambda done, total: counts.append((done, total))  # noqa: E731
+    result = run_queue([_job(farm_sim, tmp_path / "farm", frames)], cluster, progress=progress)
     assert result.jobs[0].rendered == frames and not result.failed
     assert _frames(tmp_path / "farm", frames) == local  # the files, headers and pixels alike
     report = json.loads((tmp_path / "farm" / "frames" / "tiny.report.json").read_text())
