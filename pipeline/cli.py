@@ -203,6 +203,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench.render import bench_render
 
         bench_render()
+    if args.what == "farm":
+        from .bench.farm import bench_farm
+
+        bench_farm()
     if args.what == "tests":
         from .testing.refcases import bench_image_suite
 
@@ -488,8 +492,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="print performance figures")
     p.add_argument(
-        "what", choices=["sim", "render", "tests"],
+        "what", choices=["sim", "render", "farm", "tests"],
         help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
+        "farm: the same frames in a plain loop and on 1 and 2 Dask workers; "
         "tests: wall time of the image-comparison suite",
     )
     p.set_defaults(func=cmd_bench)
