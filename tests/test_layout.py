@@ -5,7 +5,8 @@ only contract between the stages.
 - `pipeline.sim`, `pipeline.config` and `pipeline.geometry` import no Mitsuba or Dr.Jit and
   nothing from `pipeline.render`.
 - `pipeline.render` imports nothing from `pipeline.sim`: it reads the simulation through `io`.
-- No stage imports the test support, the benchmarks or the CLI.
+- No stage imports the test support, the benchmarks, the CLI or the farm; `pipeline.farm` (frames
+  on many processes) imports no `pipeline.sim`: the simulation runs before the frames fan out.
 
 Imports are read from the source with `ast`, function-level (lazy) imports included.
 """
@@ -67,8 +68,10 @@ def violations(module: str, imports: set[str]) -> list[str]:
         if within(module, "pipeline.render") and within(name, "pipeline.sim"):
             bad.append(f"{module} imports the simulation ({name}); read it through pipeline.io")
         if within(module, "pipeline.io", "pipeline.sim", "pipeline.render", "pipeline.config", "pipeline.geometry"):
-            if within(name, "pipeline.testing", "pipeline.bench", "pipeline.cli"):
+            if within(name, "pipeline.testing", "pipeline.bench", "pipeline.cli", "pipeline.farm"):
                 bad.append(f"{module} imports {name}")
+        if within(module, "pipeline.farm") and within(name, "pipeline.sim", "pipeline.testing", "pipeline.cli"):
+            bad.append(f"{module} imports {name}; the simulation runs before the frames fan out")
     return bad
 
 
@@ -93,6 +96,8 @@ def test_the_package_keeps_the_import_rule():
         ("pipeline.render.scene", "from ..sim.surface import build_surface"),
         ("pipeline.io.images", "from ..config import Shot"),
         ("pipeline.render.loop", "from pipeline.testing import refcases"),
+        ("pipeline.render.loop", "from ..farm.queue import run_queue"),
+        ("pipeline.farm.worker", "def f():\n    from ..sim.stage import ensure_simulation\n"),
     ],
 )
 def test_the_rule_check_catches_a_crossing(module, source):
