@@ -353,14 +353,15 @@ def _shot_namespaces(args: argparse.Namespace) -> list[argparse.Namespace]:
 
 
 def cmd_render(args: argparse.Namespace) -> int:
-    from .farm.cluster import open_runner
+    from .farm.cluster import check_runner_options, open_runner
     from .farm.queue import ShotJob, run_queue
 
+    tls = {"tls_ca_file": args.tls_ca_file, "tls_cert": args.tls_cert, "tls_key": args.tls_key}
+    check_runner_options(args.workers, args.scheduler, args.scheduler_file, tls)
     jobs = []
     for space in _shot_namespaces(args):
         job = prepare_render(space, progress=_progress_bar(f"simulate {space.shot.stem}"))
         jobs.append(ShotJob(job.shot, job.sim, job.out, job.frames, job.variant, args.frames or "all"))
-    tls = {"tls_ca_file": args.tls_ca_file, "tls_cert": args.tls_cert, "tls_key": args.tls_key}
     names = ", ".join(j.shot.shot.name for j in jobs)
     with open_runner(
         args.workers, args.scheduler, args.scheduler_file, tls, jobs[0].variant, args.retries

@@ -81,15 +81,30 @@ class DaskRunner:
         return getattr(last, "address", None)
 
 
+def check_runner_options(
+    workers: int | None, scheduler: str | None, scheduler_file: str | None, tls: dict[str, str | None] | None
+) -> None:
+    """Refuse bad farm options before anything is simulated (one line naming the option)."""
+    if sum(x is not None for x in (workers, scheduler, scheduler_file)) > 1:
+        raise InputError("--workers, --scheduler and --scheduler-file: give one of them")
+    if scheduler is not None and not scheduler.startswith(("tcp://", "tls://")):
+        raise InputError(f"--scheduler: {scheduler!r} is not an address (expected tcp://HOST:PORT or tls://HOST:PORT)")
+    if scheduler_file is not None and not os.path.isfile(scheduler_file):
+        raise InputError(f"--scheduler-file: {scheduler_file}: no such file")
+    for option, path in (tls or {}).items():
+        flag = f"--{option.replace('_', '-')}"
+        if path and not os.path.isfile(path):
+            raise InputError(f"{flag}: {path}: no such file")
+        if path and workers is not None:
+            raise InputError(f"{flag}: TLS is for a named scheduler; a local cluster is on loopback")
+
+
 def _security(tls: dict[str, str | None]) -> Any:
     from distributed.security import Security
 
     given = {k: v for k, v in tls.items() if v}
     if not given:
         return Security()  # whatever Dask's config says (distributed.comm.tls.*)
-    for option, path in given.items():
-        if not os.path.isfile(path):
-            raise InputError(f"--{option.replace('_', '-')}: {path}: no such file")
     return Security(
         tls_ca_file=given.get("tls_ca_file"), tls_client_cert=given.get("tls_cert"),
         tls_client_key=given.get("tls_key"), require_encryption=True,
@@ -128,8 +143,7 @@ def open_runner(
     retries: int = 2,
 ) -> Iterator[LocalRunner | DaskRunner]:
     """The runner the options ask for: none of them -> this process."""
-    if sum(x is not None for x in (workers, scheduler, scheduler_file)) > 1:
-        raise InputError("--workers, --scheduler and --scheduler-file: give one of them")
+    check_runner_options(workers, scheduler, scheduler_file, tls)
     if workers is None and scheduler is None and scheduler_file is None:
         yield LocalRunner()
         return
@@ -161,10 +175,6 @@ def open_runner(
             return
         security = _security(tls or {})
         where = scheduler if scheduler is not None else f"scheduler file {scheduler_file}"
-        if scheduler is not None and not scheduler.startswith(("tcp://", "tls://")):
-            raise InputError(f"--scheduler: {scheduler!r} is not an address (expected tcp://HOST:PORT or tls://HOST:PORT)")
-        if scheduler_file is not None and not os.path.isfile(scheduler_file):
-            raise InputError(f"--scheduler-file: {scheduler_file}: no such file")
         try:
             client = Client(address=scheduler, scheduler_file=scheduler_file, security=security, timeout="30s")
         except OSError as exc:

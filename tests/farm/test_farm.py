@@ -307,3 +307,29 @@ def test_two_renders_of_different_ranges_at_once_into_one_folder(tmp_path, rende
     report = json.loads((frames / "tiny.report.json").read_text())
     assert sorted(report["frames"]) == [f"{f:04d}" for f in range(1, 7)]  # both runs' entries kept
     assert len(report["runs"]) == 2 and report["totals"]["failed"] == 0
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "give one of them"),
+        (["--scheduler", "127.0.0.1:8786"], "--scheduler: '127.0.0.1:8786' is not an address"),
+        (["--scheduler-file", "{tmp}/none.json"], "--scheduler-file"),
+        (["--scheduler", "tls://127.0.0.1:1", "--tls-cert", "{tmp}/none.pem"], "--tls-cert"),
+        (["--workers", "0"], "--workers"),
+        (["--chunk", "0"], "--chunk"),
+        (["--retries", "-1"], "--retries"),
+    ],
+)
+def test_bad_farm_options_are_one_line_and_nothing_is_simulated(tmp_path, capsys, args, needle):
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    argv = ["render", str(shot), "--out", str(tmp_path / "o"), *[a.format(tmp=tmp_path) for a in args]]
+    try:
+        status = main(argv)
+    except SystemExit as exit_:  # argparse's own refusals (a value out of range)
+        status = exit_.code
+    assert status == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and needle in err, err
+    assert not (tmp_path / "o").exists()
