@@ -163,6 +163,9 @@ def open_runner(
             cluster = LocalCluster(
                 n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
                 scheduler_port=0, dashboard_address=None, silence_logs=logging.ERROR,
+                # No dashboard; the scheduler's HTTP routes (health, metrics) on a free loopback port
+                # (its default is 8787, which another cluster on the host may hold).
+                scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
                 resources={"GPU": 1} if gpu else None,
             )
             try:

@@ -8,6 +8,7 @@ so an exclusion applies to the rest of the queue.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -17,6 +18,7 @@ from typing import Any
 from ..config import Shot
 from ..io.simframes import ShotPaths
 from ..render.loop import frame_is_current, frame_keys
+from ..render.plan import render_plan
 from .report import RunReport, new_run, report_path
 from .worker import FrameTask, versions
 
@@ -85,7 +87,8 @@ def run_queue(
     reports: list[RunReport] = []
     pending: deque[tuple[int, FrameTask]] = deque()
     for index, (job, result) in enumerate(zip(jobs, results)):
-        keys = frame_keys(job.shot, job.sim)
+        plan = render_plan(job.shot, job.sim)  # made (and saved) once, here: workers only read it
+        keys = frame_keys(job.shot, job.sim, plan)
         name = job.shot.shot.name
         todo = [f for f in job.frames if overwrite or not _current(job.out.frame(name, f), keys)]
         result.skipped = [f for f in job.frames if f not in todo]
@@ -103,8 +106,8 @@ def run_queue(
         reports.append(report)
         for frames in chunks(todo, chunk):
             task = FrameTask(
-                job.shot, str(job.sim.root.resolve()), str(job.out.root.resolve()), frames, tuple(todo),
-                job.variant, overwrite,
+                job.shot, plan, str(job.sim.root.resolve()), str(job.out.root.resolve()), frames, job.variant,
+                overwrite,
             )
             pending.append((index, task))
 
@@ -153,10 +156,7 @@ def run_queue(
                         if len(failures[worker]) >= worker_failures and others:
                             excluded.add(worker)
                     if task.attempt <= retries and not record.get("final"):
-                        again = FrameTask(
-                            task.shot, task.sim, task.out, (frame,), task.batch, task.variant, task.overwrite,
-                            task.attempt + 1,
-                        )
+                        again = dataclasses.replace(task, frames=(frame,), attempt=task.attempt + 1)
                         pending.append((index, again))
                         reports[index].set(frame, {**entry, "status": "retrying"})
                         continue

@@ -1,8 +1,10 @@
 """What runs where the frames are rendered (this process or a Dask worker): one frame task.
 
-A worker keeps the loaded scene of each shot it renders (`ShotRenderer`, keyed by the shot, its
-render key and the batch it was planned for), so many frames cost one scene build and in-place
-updates (docs: platform.md "Render many frames from one scene"). Each frame is tried on its own:
+A worker keeps the loaded scene of each shot it renders (`ShotRenderer`, keyed by the shot and
+its render key, which hashes the shot's render plan), so many frames cost one scene build and
+in-place updates (docs: platform.md "Render many frames from one scene"). The plan (pool size,
+tessellation: model.md section 7) comes with the task, made once before the frames fan out, so a
+frame's bytes do not depend on which frames a worker rendered before it. Each frame is tried on its own:
 a frame that raises is returned with its error and traceback, the task goes on with the next one.
 """
 
@@ -21,6 +23,7 @@ from typing import Any
 
 from ..config import Shot
 from ..io.simframes import ShotPaths
+from ..render.plan import RenderPlan
 
 # Scenes kept per process: a queue of several shots alternates between them at most at chunk
 # boundaries; each scene holds its textures and kernels, so keep few.
@@ -35,16 +38,16 @@ _RENDERERS: OrderedDict[tuple, Any] = OrderedDict()
 
 @dataclass(frozen=True)
 class FrameTask:
-    """Frames of one shot for one worker; `batch`: the frames the whole run renders of this shot
-    (a worker's scene is built for the batch, exactly as a local render of it would be)."""
+    """Frames of one shot for one worker."""
 
     shot: Shot
+    plan: RenderPlan
+    """The shot's render plan (`render.plan`), read or made once by the queue."""
     sim: str
     """The simulation's output folder (shared by every worker: an absolute path)."""
     out: str
     """Where the frames go (absolute)."""
     frames: tuple[int, ...]
-    batch: tuple[int, ...]
     variant: str
     overwrite: bool = False
     attempt: int = 1
@@ -77,13 +80,13 @@ def where() -> dict[str, Any]:
 def _renderer(task: FrameTask, render_key: str):
     from ..render.loop import ShotRenderer
 
-    key = (task.shot.shot.name, render_key, task.variant, task.sim, task.batch)
+    key = (task.shot.shot.name, render_key, task.variant, task.sim)
     if key in _RENDERERS:
         _RENDERERS.move_to_end(key)
         return _RENDERERS[key]
     while len(_RENDERERS) >= MAX_CACHED_RENDERERS:
         _RENDERERS.popitem(last=False)
-    renderer = ShotRenderer(task.shot, ShotPaths(Path(task.sim)), list(task.batch), task.variant)
+    renderer = ShotRenderer(task.shot, ShotPaths(Path(task.sim)), list(task.frames), task.variant, plan=task.plan)
     _RENDERERS[key] = renderer
     return renderer
 
@@ -102,7 +105,7 @@ def render_task(task: FrameTask) -> list[dict[str, Any]]:
     sim, out = ShotPaths(Path(task.sim)), ShotPaths(Path(task.out))
     me = where()
     records = []
-    keys = frame_keys(task.shot, sim)
+    keys = frame_keys(task.shot, sim, task.plan)
     for frame in task.frames:
         record: dict[str, Any] = {
             "frame": frame, **me, "spp": task.shot.render.spp, "variant": task.variant, "attempt": task.attempt,

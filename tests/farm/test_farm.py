@@ -43,9 +43,9 @@ resolution = 96
 aovs = true
 """
 RENDER_TINY = ["--resolution", "48x27", "--spp", "2"]
-# Rain adds drops frame by frame (alive: 6, 6, 7, 17, 23, 27), so a scene built for one frame
-# would hold too few: a frame depends on the batch its scene was planned for, and a worker's scene
-# must be planned for the whole run's frames, as a local render's is.
+# Rain adds drops frame by frame (alive: 6, 6, 7, 17, 23, 27): a scene sized from the frames a
+# worker happens to get first would hold too few (it raised, and passed on a retry, before the
+# render plan sized every scene from the whole simulation).
 RAIN = TINY.replace("[render]", '[physics]\nmodel = "physical"\n[rain]\nrate = 400\n[render]')
 
 
@@ -158,11 +158,13 @@ def _job(farm_sim, out: Path, frames: list[int]):
     return ShotJob(shot, sim, ShotPaths(out), frames, variant, "test")
 
 
-def _local(farm_sim, out: Path, frames: list[int]) -> dict[int, bytes]:
+def _local(farm_sim, out: Path, frames: list[int], alone: bool = False) -> dict[int, bytes]:
+    """The frames rendered here in one loop, or (`alone`) each by a scene of its own."""
     from pipeline.render.loop import render_shot
 
     shot, sim, variant = farm_sim
-    render_shot(shot, ShotPaths(out), frames, variant, sim=sim)
+    for batch in [[f] for f in frames] if alone else [frames]:
+        render_shot(shot, ShotPaths(out), batch, variant, sim=sim)
     return {f: ShotPaths(out).frame("tiny", f).read_bytes() for f in frames}
 
 
@@ -176,6 +178,8 @@ def test_a_stepped_range_on_two_workers_is_byte_identical_to_a_local_render(tmp_
 
     frames = parse_frames("1-5x2", 6)
     local = _local(farm_sim, tmp_path / "local", frames)
+    # The render plan makes a frame independent of the split: alone, it is the same bytes.
+    assert _local(farm_sim, tmp_path / "alone", frames, alone=True) == local
     counts = []
     progress = lambda done, total: counts.append((done, total))  # noqa: E731
     result = run_queue([_job(farm_sim, tmp_path / "farm", frames)], cluster, progress=progress)
@@ -307,6 +311,11 @@ def test_two_renders_of_different_ranges_at_once_into_one_folder(tmp_path, rende
     report = json.loads((frames / "tiny.report.json").read_text())
     assert sorted(report["frames"]) == [f"{f:04d}" for f in range(1, 7)]  # both runs' entries kept
     assert len(report["runs"]) == 2 and report["totals"]["failed"] == 0
+    # Frames 3 and 4 were rendered by both: either way the same bytes as one local render of all.
+    assert main(["render", str(shot), "--out", str(tmp_path / "local"), "--sim", str(out), *RENDER_TINY]) == 0
+    local = tmp_path / "local" / "frames"
+    assert all((frames / p.name).read_bytes() == p.read_bytes() for p in local.glob("*.exr"))
+    assert len(list(local.glob("*.exr"))) == 6
 
 
 @pytest.mark.parametrize(
@@ -333,3 +342,20 @@ def test_bad_farm_options_are_one_line_and_nothing_is_simulated(tmp_path, capsys
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and needle in err, err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_a_local_cluster_listens_on_loopback_only(cluster):
+    """Dask's advice: a local cluster's scheduler, nannies, workers and HTTP routes bind 127.0.0.1."""
+    psutil = pytest.importorskip("psutil")
+
+    me = psutil.Process()
+    listening = [
+        (p.pid, c.laddr.ip)
+        for p in [me, *me.children(recursive=True)]
+        for c in p.net_connections(kind="inet")
+        if c.status == psutil.CONN_LISTEN
+    ]
+    workers = set(cluster.client.run(os.getpid).values())
+    assert workers <= {pid for pid, _ in listening}  # the workers' sockets were seen
+    assert listening and all(ip == "127.0.0.1" for _, ip in listening), listening
