@@ -359,3 +359,41 @@ def test_a_local_cluster_listens_on_loopback_only(cluster):
     workers = set(cluster.client.run(os.getpid).values())
     assert workers <= {pid for pid, _ in listening}  # the workers' sockets were seen
     assert listening and all(ip == "127.0.0.1" for _, ip in listening), listening
+
+
+@pytest.mark.slow
+def test_each_worker_sets_drjit_threads_to_its_share_of_the_cores(cluster):
+    cores = len(os.sched_getaffinity(0))
+    threads = cluster.client.run(lambda: __import__("drjit").thread_count())
+    assert set(threads.values()) == {max(1, cores // 2)}, threads
+
+
+@pytest.mark.slow
+def test_a_named_scheduler_and_a_scheduler_file_render_the_same_frames(tmp_path, capsys, cluster, render_variant):
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY)
+    address = cluster.client.scheduler.address
+    argv = ["render", str(shot), "--frames", "1-3", *RENDER_TINY]
+    assert main([*argv, "--out", str(tmp_path / "a"), "--scheduler", address]) == 0
+    assert f"{address}), 0 already there" in capsys.readouterr().out
+    cluster.client.write_scheduler_file(str(tmp_path / "scheduler.json"))
+    assert main([*argv, "--out", str(tmp_path / "b"), "--scheduler-file", str(tmp_path / "scheduler.json")]) == 0
+    assert main([*argv, "--out", str(tmp_path / "c")]) == 0  # in this process
+    made = [{p.name: p.read_bytes() for p in (tmp_path / d / "frames").glob("*.exr")} for d in "abc"]
+    assert len(made[0]) == 3 and made[0] == made[1] == made[2]
+    report = json.loads((tmp_path / "a" / "frames" / "tiny.report.json").read_text())
+    assert {e["worker"] for e in report["frames"].values()} <= set(cluster.workers())
+    assert report["runs"][-1]["runner"] == address
+
+
+def test_two_shots_go_through_one_queue(tmp_path, capsys, render_variant):
+    for name in ("one", "two"):
+        (tmp_path / f"{name}.toml").write_text(TINY.replace('name = "tiny"', f'name = "{name}"'))
+    argv = ["render", str(tmp_path / "one.toml"), str(tmp_path / "two.toml"), "--out", str(tmp_path / "o")]
+    assert main([*argv, "--frames", "1-3x2", *RENDER_TINY]) == 0
+    out = capsys.readouterr().out
+    assert "2 frames of one rendered" in out and "2 frames of two rendered" in out
+    for name in ("one", "two"):
+        frames = tmp_path / "o" / name / "frames"
+        assert sorted(p.name for p in frames.glob("*.exr")) == [f"{name}.0001.exr", f"{name}.0003.exr"]
+        assert json.loads((frames / f"{name}.report.json").read_text())["totals"]["rendered"] == 2
