@@ -340,18 +340,15 @@ def _shot_namespaces(args: argparse.Namespace) -> list[argparse.Namespace]:
         return [argparse.Namespace(**{**vars(args), "shot": args.shot[0]})]
     if args.sim is not None:
         raise InputError("--sim: names one simulation; render several shots without it")
-    spaces, names = [], {}
+    spaces, folders = [], {}
     for given in args.shot:
-        out = args.out
-        if out is not None:
-            name = load_shot(given / "shot.toml" if given.is_dir() else given, texture_required=False).shot.name
-            out = Path(args.out) / name
-        space = argparse.Namespace(**{**vars(args), "shot": given, "out": out})
-        key = str(out if out is not None else given)
-        if key in names:
-            raise InputError(f"{given}: renders into the same folder as {names[key]} (a shot twice?)")
-        names[key] = given
-        spaces.append(space)
+        name = load_shot(given / "shot.toml" if given.is_dir() else given, texture_required=False).shot.name
+        out = Path(args.out) / name if args.out is not None else None
+        folder = (out if out is not None else given if given.is_dir() else shot_paths(name).root).resolve()
+        if folder in folders:
+            raise InputError(f"{given}: renders into {folder}, as {folders[folder]} does (the same shot name twice?)")
+        folders[folder] = given
+        spaces.append(argparse.Namespace(**{**vars(args), "shot": given, "out": out}))
     return spaces
 
 

@@ -34,7 +34,7 @@ class LocalRunner:
         done: Future = Future()
         try:
             done.set_result(render_task(task))
-        except BaseException as exc:  # noqa: BLE001 - handed to the queue like a worker's error
+        except Exception as exc:  # handed to the queue like a worker's error (Ctrl-C is not caught)
             done.set_exception(exc)
         return done
 

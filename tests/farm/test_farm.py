@@ -397,3 +397,13 @@ def test_two_shots_go_through_one_queue(tmp_path, capsys, render_variant):
         frames = tmp_path / "o" / name / "frames"
         assert sorted(p.name for p in frames.glob("*.exr")) == [f"{name}.0001.exr", f"{name}.0003.exr"]
         assert json.loads((frames / f"{name}.report.json").read_text())["totals"]["rendered"] == 2
+
+
+def test_two_shots_of_one_name_are_refused_before_anything_is_written(tmp_path, capsys):
+    for name in ("a", "b"):
+        (tmp_path / f"{name}.toml").write_text(TINY)
+    argv = ["render", str(tmp_path / "a.toml"), str(tmp_path / "b.toml"), "--out", str(tmp_path / "o")]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "b.toml: renders into" in err and "the same shot name twice" in err
+    assert not (tmp_path / "o").exists()
