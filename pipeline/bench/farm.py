@@ -73,6 +73,7 @@ def bench_farm(
         walls: dict[str, float] = {}
         worked: dict[str, float] = {}
         spread: dict[str, list[float]] = {}
+        cpus: dict[str, list[float]] = {}
 
         def keep(name: str, seconds: float) -> None:
             spread.setdefault(name, []).append(seconds)
@@ -80,13 +81,17 @@ def bench_farm(
 
         def queue(name: str, runner, round_: int) -> None:
             job = ShotJob(shot, sim, out(f"{name}-{round_}"), numbers, variant, "bench")
-            began = time.perf_counter()
+            began, cpu = time.perf_counter(), time.process_time()
             result = run_queue([job], runner)
             keep(name, time.perf_counter() - began)
             if result.failed:
                 raise RuntimeError(f"bench farm: frames failed: {result.failed}")
             if walls[name] == spread[name][-1]:
                 worked[name] = sum(result.jobs[0].seconds)
+            # CPU: this process (client, scheduler, report) plus the workers' own over their frames.
+            here = time.process_time() - cpu
+            elsewhere = sum(result.jobs[0].cpu_seconds) if name.startswith("workers") else 0.0
+            cpus.setdefault(name, []).append(here + elsewhere)
 
         with contextlib.ExitStack() as stack:
             runners = {}
@@ -102,9 +107,10 @@ def bench_farm(
             # Rounds of every way in turn; the fastest of each counts (the machine is shared: a
             # slow round is other load, not the farm).
             for round_ in range(rounds):
-                began = time.perf_counter()
+                began, cpu = time.perf_counter(), time.process_time()
                 render_shot(shot, out(f"plain-{round_}"), numbers, variant, sim=sim)
                 keep("plain", time.perf_counter() - began)
+                cpus.setdefault("plain", []).append(time.process_time() - cpu)
                 queue("queue", LocalRunner(), round_)
                 queue("workers1", runners[1], round_)
                 queue("workers2", runners[2], round_)
@@ -132,9 +138,19 @@ def bench_farm(
         f"{spp} spp frame (goal < 5%); outside the worker's frame time: {queued:.3f} s "
         f"({100 * queued / plain:.1f}%)"
     )
+    cpu_plain = min(cpus["plain"]) / frames
+    cpu_farm = min(cpus["workers1"]) / frames
+    print(
+        f"  CPU per frame (less sensitive to others' load): plain loop {cpu_plain:.3f} s, 1 worker "
+        f"{cpu_farm:.3f} s ({100 * (cpu_farm - cpu_plain) / cpu_plain:+.1f}%), 2 workers "
+        f"{min(cpus['workers2']) / frames:.3f} s"
+    )
     print(f"  speed-up with 2 workers: x{walls['plain'] / walls['workers2']:.2f} the plain loop")
     print(
         "  rounds (s): " + "; ".join(f"{k} " + "/".join(f"{v:.1f}" for v in vs) for k, vs in spread.items())
     )
     print(f"  farm frames byte-identical to the plain loop's: {'yes' if identical else 'NO'}")
-    return {**walls, "cost_per_frame": cost, "queued_per_frame": queued, "identical": float(identical)}
+    return {
+        **walls, "cost_per_frame": cost, "queued_per_frame": queued, "cpu_plain": cpu_plain, "cpu_farm": cpu_farm,
+        "identical": float(identical),
+    }

@@ -49,6 +49,8 @@ class JobResult:
     failed: dict[int, str] = field(default_factory=dict)
     """Frame -> its last error, after every retry."""
     seconds: list[float] = field(default_factory=list)
+    cpu_seconds: list[float] = field(default_factory=list)
+    """Per rendered frame: CPU seconds of the process that rendered it."""
     denoise_seconds: list[float] = field(default_factory=list)
     report: Path | None = None
 
@@ -164,6 +166,7 @@ def run_queue(
                 elif record["status"] == "rendered":
                     results[index].rendered.append(frame)
                     results[index].seconds.append(record["seconds"])
+                    results[index].cpu_seconds.append(record.get("cpuSeconds", 0.0))
                     if "denoiseSeconds" in record:
                         results[index].denoise_seconds.append(record["denoiseSeconds"])
                 else:

@@ -99,7 +99,8 @@ def _injected_failure(frame: int) -> None:
 
 def render_task(task: FrameTask) -> list[dict[str, Any]]:
     """Render the task's frames; one record per frame: frame, status ('rendered', 'skipped' or
-    'failed'), seconds, spp, variant, attempt, error and log (failed only), worker, host, pid."""
+    'failed'), seconds, cpuSeconds, spp, variant, attempt, error and log (failed only), worker,
+    host, pid."""
     from ..render.loop import frame_keys, render_shot
 
     sim, out = ShotPaths(Path(task.sim)), ShotPaths(Path(task.out))
@@ -110,7 +111,7 @@ def render_task(task: FrameTask) -> list[dict[str, Any]]:
         record: dict[str, Any] = {
             "frame": frame, **me, "spp": task.shot.render.spp, "variant": task.variant, "attempt": task.attempt,
         }
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         try:
             _injected_failure(frame)
             renderer = _renderer(task, keys.render)
@@ -125,8 +126,10 @@ def render_task(task: FrameTask) -> list[dict[str, Any]]:
             _RENDERERS.clear()
             record["status"] = "failed"
             record["error"] = (f"{type(exc).__name__}: {exc}".splitlines() or [type(exc).__name__])[0]
-            record["log"] = traceback.format_exc(limit=8)[-4000:]
+            record["log"] = traceback.format_exc(limit=-8)[-4000:]  # the innermost frames
         record["seconds"] = round(time.perf_counter() - started, 4)
+        # CPU seconds of this process (all its threads: Dr.Jit's too) over the frame.
+        record["cpuSeconds"] = round(time.process_time() - cpu, 4)
         records.append(record)
     return records
 
