@@ -407,3 +407,22 @@ def test_two_shots_of_one_name_are_refused_before_anything_is_written(tmp_path, 
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "b.toml: renders into" in err and "the same shot name twice" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_report_is_updated_as_frames_finish(tmp_path, monkeypatch, farm_sim):
+    from pipeline.farm import report as report_module
+    from pipeline.farm.cluster import LocalRunner
+    from pipeline.farm.queue import run_queue
+
+    monkeypatch.setattr(report_module, "WRITE_INTERVAL", 0.0)
+    path = tmp_path / "farm" / "frames" / "tiny.report.json"
+    seen = []
+
+    def look(record):  # called before the queue files this record: the report has the ones before
+        seen.append(json.loads(path.read_text())["totals"]["rendered"])
+
+    run_queue([_job(farm_sim, tmp_path / "farm", [1, 2, 3])], LocalRunner(), on_record=look)
+    assert seen == [0, 1, 2]
+    final = json.loads(path.read_text())
+    assert final["totals"]["rendered"] == 3 and final["frames"]["0002"]["cpuSeconds"] > 0
+    assert not list(path.parent.glob(".*.partial"))
