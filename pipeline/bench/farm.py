@@ -47,6 +47,7 @@ def bench_farm(
 ) -> dict[str, float]:
     from ..farm.cluster import LocalRunner, open_runner
     from ..farm.queue import ShotJob, run_queue
+    from ..farm.worker import clear_cache
     from ..render.loop import render_shot
     from ..render.variants import choose_variant
     from ..sim.stage import ensure_simulation
@@ -79,10 +80,12 @@ def bench_farm(
             spread.setdefault(name, []).append(seconds)
             walls[name] = min(spread[name])
 
-        def queue(name: str, runner, round_: int) -> None:
+        def queue(name: str, runner, round_: int, chunk: int = 1) -> None:
             job = ShotJob(shot, sim, out(f"{name}-{round_}"), numbers, variant, "bench")
+            # Every run builds its scene, as the plain loop does (workers keep scenes between runs).
+            clear_cache() if isinstance(runner, LocalRunner) else runner.client.run(clear_cache)
             began, cpu = time.perf_counter(), time.process_time()
-            result = run_queue([job], runner)
+            result = run_queue([job], runner, chunk=chunk)
             keep(name, time.perf_counter() - began)
             if result.failed:
                 raise RuntimeError(f"bench farm: frames failed: {result.failed}")
@@ -113,14 +116,18 @@ def bench_farm(
                 cpus.setdefault("plain", []).append(time.process_time() - cpu)
                 queue("queue", LocalRunner(), round_)
                 queue("workers1", runners[1], round_)
+                queue("workers1-chunk4", runners[1], round_, chunk=4)
                 queue("workers2", runners[2], round_)
-        identical = all(files(f"{name}-0") == files("plain-0") for name in ("queue", "workers1", "workers2"))
+        identical = all(
+            files(f"{name}-0") == files("plain-0") for name in ("queue", "workers1", "workers1-chunk4", "workers2")
+        )
 
     plain = walls["plain"] / frames
     rows = [
         ("plain loop (render_shot)", "plain"),
         ("queue in this process", "queue"),
         ("local cluster, 1 worker", "workers1"),
+        ("1 worker, --chunk 4", "workers1-chunk4"),
         ("local cluster, 2 workers", "workers2"),
     ]
     for label, key in rows:
@@ -129,7 +136,7 @@ def bench_farm(
         if key != "plain":
             extra = f"  {per - plain:+.3f} s/frame ({100 * (per - plain) / plain:+.1f}% of a plain frame)"
         if key.startswith("workers"):
-            extra += f", x{walls['plain'] / walls[key]:.2f} the plain loop; start-up {walls['startup' + key[-1]]:.1f} s"
+            extra += f", x{walls['plain'] / walls[key]:.2f} the plain loop"
         print(f"  {label:26} {walls[key]:7.2f} s  {per:6.3f} s/frame{extra}")
     cost = (walls["workers1"] - walls["plain"]) / frames
     queued = (walls["workers1"] - worked["workers1"]) / frames
@@ -141,10 +148,14 @@ def bench_farm(
     cpu_plain = min(cpus["plain"]) / frames
     cpu_farm = min(cpus["workers1"]) / frames
     print(
-        f"  CPU per frame (less sensitive to others' load): plain loop {cpu_plain:.3f} s, 1 worker "
-        f"{cpu_farm:.3f} s ({100 * (cpu_farm - cpu_plain) / cpu_plain:+.1f}%), 2 workers "
-        f"{min(cpus['workers2']) / frames:.3f} s"
+        "  CPU per frame (less sensitive to others' load): plain loop "
+        f"{cpu_plain:.3f} s; "
+        + "; ".join(
+            f"{key} {min(cpus[key]) / frames:.3f} s ({100 * (min(cpus[key]) / frames - cpu_plain) / cpu_plain:+.1f}%)"
+            for key in ("queue", "workers1", "workers1-chunk4", "workers2")
+        )
     )
+    print(f"  cluster start-up (not counted): 1 worker {walls['startup1']:.1f} s, 2 workers {walls['startup2']:.1f} s")
     print(f"  speed-up with 2 workers: x{walls['plain'] / walls['workers2']:.2f} the plain loop")
     print(
         "  rounds (s): " + "; ".join(f"{k} " + "/".join(f"{v:.1f}" for v in vs) for k, vs in spread.items())

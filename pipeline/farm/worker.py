@@ -91,47 +91,110 @@ def _renderer(task: FrameTask, render_key: str):
     return renderer
 
 
-def _injected_failure(frame: int) -> None:
+def _injected(frame: int) -> bool:
     fail = {int(f) for f in os.environ.get(FAIL_FRAMES_ENV, "").split(",") if f.strip()}
-    if frame in fail or os.environ.get(FAIL_WORKER_ENV):
+    return frame in fail or bool(os.environ.get(FAIL_WORKER_ENV))
+
+
+def _injected_failure(frame: int) -> None:
+    if _injected(frame):
         raise RuntimeError(f"injected failure of frame {frame} (test hook {FAIL_FRAMES_ENV}/{FAIL_WORKER_ENV})")
+
+
+def clear_cache() -> int:
+    """Drop this process's cached scenes (benchmarks: every run pays its scene build)."""
+    n = len(_RENDERERS)
+    _RENDERERS.clear()
+    return n
 
 
 def render_task(task: FrameTask) -> list[dict[str, Any]]:
     """Render the task's frames; one record per frame: frame, status ('rendered', 'skipped' or
     'failed'), seconds, cpuSeconds, spp, variant, attempt, error and log (failed only), worker,
-    host, pid."""
+    host, pid.
+
+    The frames go through one `render_shot` call, so reading the next frame and writing the last
+    overlap the render as in a local loop; if that raises, the frames not yet on disk are tried
+    one by one, so the error is the failing frame's and the others still render."""
     from ..render.loop import frame_keys, render_shot
 
     sim, out = ShotPaths(Path(task.sim)), ShotPaths(Path(task.out))
-    me = where()
-    records = []
     keys = frame_keys(task.shot, sim, task.plan)
-    for frame in task.frames:
-        record: dict[str, Any] = {
-            "frame": frame, **me, "spp": task.shot.render.spp, "variant": task.variant, "attempt": task.attempt,
-        }
+    if len(task.frames) > 1 and not any(_injected(f) for f in task.frames):
+        on_disk = set() if task.overwrite else {f for f in task.frames if _current(out, task, f, keys)}
         started, cpu = time.perf_counter(), time.process_time()
         try:
-            _injected_failure(frame)
-            renderer = _renderer(task, keys.render)
             result = render_shot(
-                task.shot, out, [frame], task.variant, overwrite=task.overwrite, sim=sim, renderer=renderer
+                task.shot, out, list(task.frames), task.variant, overwrite=task.overwrite, sim=sim,
+                renderer=_renderer(task, keys.render),
             )
-            record["status"] = "rendered" if result.rendered else "skipped"
-            if result.denoise_seconds:
-                record["denoiseSeconds"] = round(result.denoise_seconds[0], 4)
-        except Exception as exc:  # reported per frame; the queue retries it (bounded) elsewhere
-            # A scene that raised mid-update may be half-updated: build it again next time.
+        except Exception:  # which frame? one by one below
             _RENDERERS.clear()
-            record["status"] = "failed"
-            record["error"] = (f"{type(exc).__name__}: {exc}".splitlines() or [type(exc).__name__])[0]
-            record["log"] = traceback.format_exc(limit=-8)[-4000:]  # the innermost frames
-        record["seconds"] = round(time.perf_counter() - started, 4)
-        # CPU seconds of this process (all its threads: Dr.Jit's too) over the frame.
-        record["cpuSeconds"] = round(time.process_time() - cpu, 4)
+            records = [_render_one(task, frame, keys) for frame in task.frames]
+            for record in records:  # written by the call that raised: rendered by this task
+                if record["status"] == "skipped" and record["frame"] not in on_disk:
+                    record["status"] = "rendered"
+            return records
+        spent = (time.perf_counter() - started, time.process_time() - cpu)
+        return _chunk_records(task, result, spent)
+    return [_render_one(task, frame, keys) for frame in task.frames]
+
+
+def _current(out: ShotPaths, task: FrameTask, frame: int, keys) -> bool:
+    from ..render.loop import frame_is_current
+
+    path = out.frame(task.shot.shot.name, frame)
+    return path.exists() and frame_is_current(path, keys)
+
+
+def _record(task: FrameTask, frame: int) -> dict[str, Any]:
+    return {"frame": frame, **where(), "spp": task.shot.render.spp, "variant": task.variant, "attempt": task.attempt}
+
+
+def _chunk_records(task: FrameTask, result, spent: tuple[float, float]) -> list[dict[str, Any]]:
+    """Per-frame records of one render_shot call: each rendered frame's own render time, the
+    call's wall and CPU time shared out over the frames in proportion to it."""
+    own = dict(zip(result.rendered, result.seconds))
+    denoise = dict(zip(result.rendered, result.denoise_seconds))
+    total = sum(own.values()) or 1.0
+    records = []
+    for frame in task.frames:
+        record = _record(task, frame)
+        share = own.get(frame, 0.0) / total
+        record["status"] = "rendered" if frame in own else "skipped"
+        record["seconds"] = round(spent[0] * share, 4)
+        record["cpuSeconds"] = round(spent[1] * share, 4)
+        if frame in denoise:
+            record["denoiseSeconds"] = round(denoise[frame], 4)
         records.append(record)
     return records
+
+
+def _render_one(task: FrameTask, frame: int, keys) -> dict[str, Any]:
+    from ..render.loop import render_shot
+
+    sim, out = ShotPaths(Path(task.sim)), ShotPaths(Path(task.out))
+    record = _record(task, frame)
+    started, cpu = time.perf_counter(), time.process_time()
+    try:
+        _injected_failure(frame)
+        renderer = _renderer(task, keys.render)
+        result = render_shot(
+            task.shot, out, [frame], task.variant, overwrite=task.overwrite, sim=sim, renderer=renderer
+        )
+        record["status"] = "rendered" if result.rendered else "skipped"
+        if result.denoise_seconds:
+            record["denoiseSeconds"] = round(result.denoise_seconds[0], 4)
+    except Exception as exc:  # reported per frame; the queue retries it (bounded) elsewhere
+        # A scene that raised mid-update may be half-updated: build it again next time.
+        _RENDERERS.clear()
+        record["status"] = "failed"
+        record["error"] = (f"{type(exc).__name__}: {exc}".splitlines() or [type(exc).__name__])[0]
+        record["log"] = traceback.format_exc(limit=-8)[-4000:]  # the innermost frames
+    record["seconds"] = round(time.perf_counter() - started, 4)
+    # CPU seconds of this process (all its threads: Dr.Jit's too) over the frame.
+    record["cpuSeconds"] = round(time.process_time() - cpu, 4)
+    return record
 
 
 def set_drjit_threads(threads: int) -> int:

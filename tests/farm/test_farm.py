@@ -426,3 +426,29 @@ def test_the_report_is_updated_as_frames_finish(tmp_path, monkeypatch, farm_sim)
     final = json.loads(path.read_text())
     assert final["totals"]["rendered"] == 3 and final["frames"]["0002"]["cpuSeconds"] > 0
     assert not list(path.parent.glob(".*.partial"))
+
+
+def test_a_chunk_whose_frame_raises_renders_the_others_and_names_that_frame(tmp_path, monkeypatch, farm_sim):
+    """A chunk renders in one loop; when it raises, its frames are tried one by one."""
+    from pipeline.farm.cluster import LocalRunner
+    from pipeline.farm.queue import run_queue
+    from pipeline.render import loop
+
+    real = loop.render_shot
+
+    def broken_at_3(shot, paths, frames, *args, **kwargs):
+        real(shot, paths, [f for f in frames if f < 3], *args, **kwargs)
+        if 3 in frames:
+            raise RuntimeError("frame 3 will not render")
+        return real(shot, paths, frames, *args, **kwargs)
+
+    monkeypatch.setattr(loop, "render_shot", broken_at_3)
+    result = run_queue([_job(farm_sim, tmp_path / "farm", [1, 2, 3, 4, 5])], LocalRunner(), chunk=5, retries=1)
+    job = result.jobs[0]
+    assert list(job.failed) == [3] and "will not render" in job.failed[3]
+    assert job.rendered == [1, 2, 4, 5] and not job.skipped
+    report = json.loads((tmp_path / "farm" / "frames" / "tiny.report.json").read_text())
+    assert report["frames"]["0003"]["attempts"] == 2 and report["totals"]["rendered"] == 4
+    monkeypatch.setattr(loop, "render_shot", real)
+    again = run_queue([_job(farm_sim, tmp_path / "farm", [1, 2, 3, 4, 5])], LocalRunner(), chunk=5)
+    assert again.jobs[0].rendered == [3] and again.jobs[0].skipped == [1, 2, 4, 5]
