@@ -75,6 +75,8 @@ def bench_farm(
         worked: dict[str, float] = {}
         spread: dict[str, list[float]] = {}
         cpus: dict[str, list[float]] = {}
+        mains: dict[str, list[float]] = {}
+        """CPU of this process alone during each queue run (client, local scheduler, report)."""
 
         def keep(name: str, seconds: float) -> None:
             spread.setdefault(name, []).append(seconds)
@@ -95,6 +97,7 @@ def bench_farm(
             here = time.process_time() - cpu
             elsewhere = sum(result.jobs[0].cpu_seconds) if name.startswith("workers") else 0.0
             cpus.setdefault(name, []).append(here + elsewhere)
+            mains.setdefault(name, []).append(here)
 
         with contextlib.ExitStack() as stack:
             runners = {}
@@ -154,6 +157,10 @@ def bench_farm(
             f"{key} {min(cpus[key]) / frames:.3f} s ({100 * (min(cpus[key]) / frames - cpu_plain) / cpu_plain:+.1f}%)"
             for key in ("queue", "workers1", "workers1-chunk4", "workers2")
         )
+    )
+    print(
+        "  of which this process (client, local scheduler, report), per frame: "
+        + "; ".join(f"{key} {min(mains[key]) / frames:.3f} s" for key in ("workers1", "workers1-chunk4", "workers2"))
     )
     print(f"  cluster start-up (not counted): 1 worker {walls['startup1']:.1f} s, 2 workers {walls['startup2']:.1f} s")
     print(f"  speed-up with 2 workers: x{walls['plain'] / walls['workers2']:.2f} the plain loop")

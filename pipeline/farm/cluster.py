@@ -157,6 +157,10 @@ def open_runner(
     config = {
         "distributed.scheduler.allowed-failures": int(retries),
         "distributed.worker.multiprocessing-method": "spawn",
+        # Dask's statistical profiler walks the task thread's stack every 10 ms: CPU taken from
+        # the render for a view nobody opens here (no dashboard). The nanny hands this config to
+        # the workers it spawns.
+        "distributed.worker.profile.enabled": False,
     }
     with dask.config.set(config):
         if workers is not None:
