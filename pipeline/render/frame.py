@@ -9,6 +9,8 @@ wet_coat * W over the dry material, thinning as the trail dries.
 
 from __future__ import annotations
 
+import sys
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -48,20 +50,40 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Bilinear resample of a (rows, cols) map to `shape`, texel centres aligned (same uv)."""
     if wetness.shape == shape:
         return wetness
-    rows, cols = shape
-    fy, fx = wetness.shape[0] / rows, wetness.shape[1] / cols
+    return resample_rows(wetness, shape, np.arange(shape[0]))
+
+
+def _source_rows(source: tuple[int, ...], shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray] | int:
+    """How `resample_to` reads rows: k for a block mean of k x k texels, else (r0, r1), the
+    source rows each output row interpolates between."""
+    rows = shape[0]
+    fy, fx = source[0] / rows, source[1] / shape[1]
     if fy == fx and fy.is_integer():  # the usual case (1024 -> 512): a block mean, 10x faster
-        k = int(fy)
-        total = np.zeros(shape, np.float32)
+        return int(fy)
+    y = np.clip((np.arange(rows) + 0.5) / rows * source[0] - 0.5, 0, source[0] - 1)
+    r0 = y.astype(np.int64)
+    return r0, np.minimum(r0 + 1, source[0] - 1)
+
+
+def resample_rows(
+    wetness: np.ndarray, shape: tuple[int, int], rows_out: np.ndarray, cols_out: slice = slice(None)
+) -> np.ndarray:
+    """Rows `rows_out` (and columns `cols_out`) of `resample_to(wetness, shape)`, computed alone:
+    the same arithmetic on the same texels, so the same bytes."""
+    rows, cols = shape
+    how = _source_rows(wetness.shape, shape)
+    if isinstance(how, int):
+        k = how
+        out_cols = np.arange(cols)[cols_out]
+        total = np.zeros((len(rows_out), len(out_cols)), np.float32)
         for dy in range(k):
             for dx in range(k):
-                total += wetness[dy::k, dx::k]
+                total += wetness[(rows_out * k + dy)[:, None], out_cols * k + dx]
         return total / (k * k)
-    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)
-    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)
-    r0 = fy.astype(np.int64)
+    fy = np.clip((np.arange(rows) + 0.5) / rows * wetness.shape[0] - 0.5, 0, wetness.shape[0] - 1)[rows_out]
+    fx = np.clip((np.arange(cols) + 0.5) / cols * wetness.shape[1] - 0.5, 0, wetness.shape[1] - 1)[cols_out]
+    r0, r1 = how[0][rows_out], how[1][rows_out]
     c0 = fx.astype(np.int64)
-    r1 = np.minimum(r0 + 1, wetness.shape[0] - 1)
     c1 = np.minimum(c0 + 1, wetness.shape[1] - 1)
     ty = (fy - r0)[:, None]
     tx = (fx - c0)[None, :]
@@ -70,10 +92,153 @@ def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return (top * (1 - ty) + bottom * ty).astype(np.float32)
 
 
+def _source_span(source: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi): the source texels (along one axis) each output texel of `resample_to` reads."""
+    if source == size:
+        i = np.arange(size)
+        return i, i
+    f = source / size
+    if float(f).is_integer():
+        lo = np.arange(size) * int(f)
+        return lo, lo + int(f) - 1
+    y = np.clip((np.arange(size) + 0.5) / size * source - 0.5, 0, source - 1)
+    lo = y.astype(np.int64)
+    return lo, np.minimum(lo + 1, source - 1)
+
+
+def wet_base_color(albedo: np.ndarray, wet_on_albedo: np.ndarray, darkening: float) -> np.ndarray:
+    """The base colour darkened where wet (model.md 6): albedo (rows, cols, 3) x (1 - d W)."""
+    return albedo * (1.0 - darkening * wet_on_albedo)[..., None]
+
+
+# The trail maps are recomputed in tiles of this many texels a side (where the wetness changed).
+BASE_TILE = 64
+
+
+class TrailMapsCache:
+    """The trail-driven maps (roughness, wet base colour, coat) of frame after frame, recomputing
+    only the tiles whose wetness changed: a trail grows by a few strokes a frame, and these maps
+    (the base colour at the albedo's resolution above all) were the largest per-frame cost
+    outside `mi.render`. Byte for byte what `trail_maps` gives, in any order of frames;
+    thread-safe.
+
+    Results live in buffers kept in Mitsuba's row order (a result is a flipped view of one, so
+    `plugins.to_mitsuba_rows` needs no copy). A buffer is patched in place only once nothing
+    outside the cache refers to it any more (the frame it held is done with); while every buffer
+    is still referenced (a renderer holds the current frame while staging the next, an output
+    may hold a neighbour), a new one is made from the latest: a result never changes under its
+    holder."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._key: tuple | None = None
+        self._dry: float | np.ndarray = 0.0
+        self._buffers: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
+        """(wetness it holds, flipped (roughness, base, coat)), the latest last."""
+
+    def __call__(self, shot: Shot, surface: SurfaceMaps, wetness: np.ndarray) -> tuple[np.ndarray, ...]:
+        trail = shot.trail
+        key = (id(surface), surface.albedo.shape, wetness.shape, trail.dry_roughness, trail.wet_roughness,
+               trail.wet_darkening, trail.wet_coat)
+        with self._lock:
+            if self._key != key or not self._buffers:
+                self._key, self._dry = key, dry_roughness(shot, surface, wetness.shape)
+                flipped = tuple(np.ascontiguousarray(m[::-1]) for m in trail_maps(shot, surface, wetness, self._dry))
+                self._buffers = [(wetness.copy(), flipped)]
+                return tuple(m[::-1] for m in flipped)
+            free = [i for i, b in enumerate(self._buffers[:-1]) if _unreferenced(b[1])]
+            if free:  # patch a buffer nobody holds from the wetness it holds
+                held, flipped = self._buffers.pop(free[0])
+            else:  # all held: a new buffer from the latest
+                latest_wetness, latest = self._buffers[-1]
+                held, flipped = latest_wetness.copy(), tuple(m.copy() for m in latest)
+                self._buffers = self._buffers[-MAPS_BUFFERS + 1 :]
+            self._patch(shot, surface, wetness, held, flipped)
+            np.copyto(held, wetness)
+            self._buffers.append((held, flipped))
+            return tuple(m[::-1] for m in flipped)
+
+    def _patch(self, shot, surface, wetness, held, flipped) -> None:
+        trail = shot.trail
+        changed = wetness != held
+        rough, base, coat = (m[::-1] for m in flipped)
+        for rows, cols in _dirty_tiles(changed, wetness.shape):
+            w = wetness[rows, cols]
+            dry = self._dry if np.isscalar(self._dry) else self._dry[rows, cols]
+            rough[rows, cols] = roughness_map(w, dry, trail.wet_roughness)
+            coat[rows, cols] = coat_map(w, trail.wet_coat)
+        shape = surface.albedo.shape[:2]
+        tiles = _dirty_tiles(changed, shape)
+        wet = np.clip(wetness, 0, 1).astype(np.float32) if tiles else wetness
+        for rows, cols in tiles:
+            part = wet[rows, cols] if wet.shape == shape else resample_rows(
+                wet, shape, np.arange(rows.start, rows.stop), cols
+            )
+            base[rows, cols] = wet_base_color(surface.albedo[rows, cols], part, trail.wet_darkening)
+
+
+# Buffers the trail-maps cache keeps at most (two serve a renderer: the current frame and the next).
+MAPS_BUFFERS = 3
+
+
+def _unreferenced(arrays: tuple[np.ndarray, ...]) -> bool:
+    """Nothing but the cache refers to these arrays: no result view of them is alive (CPython
+    counts: the cache's tuple and this call's argument)."""
+    return all(sys.getrefcount(a) <= 3 for a in arrays)
+
+
+def dry_roughness(shot: Shot, surface: SurfaceMaps, shape: tuple[int, int]) -> float | np.ndarray:
+    """The dry roughness: the surface's roughness map resampled to the wetness's `shape` when it
+    has one, else the shot's trail.dry_roughness."""
+    dry_map = getattr(surface, "roughness", None)
+    if dry_map is None:
+        return shot.trail.dry_roughness
+    return resample_to(np.asarray(dry_map, np.float32), shape)
+
+
+def coat_map(wetness: np.ndarray, wet_coat: float) -> np.ndarray:
+    """The water film's clear-coat strength wet_coat x W (model.md 6), float32."""
+    return (wet_coat * np.clip(wetness, 0.0, 1.0)).astype(np.float32)
+
+
+def trail_maps(
+    shot: Shot, surface: SurfaceMaps, wetness: np.ndarray, dry: float | np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(roughness, wet base colour, coat) of a wetness map, our row convention (model.md 6)."""
+    dry = dry_roughness(shot, surface, wetness.shape) if dry is None else dry
+    rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
+    coat = coat_map(wetness, shot.trail.wet_coat)
+    wet = np.clip(wetness, 0, 1).astype(np.float32)
+    base = wet_base_color(surface.albedo, resample_to(wet, surface.albedo.shape[:2]), shot.trail.wet_darkening)
+    return rough, base, coat
+
+
+def _dirty_tiles(changed: np.ndarray, shape: tuple[int, int], tile: int = BASE_TILE) -> list[tuple[slice, slice]]:
+    """Tiles (row slice, column slice) of an output of `shape` resampled from a map the size of
+    `changed` that read a texel flagged in `changed`."""
+    ys, xs = np.nonzero(changed)
+    if len(ys) == 0:
+        return []
+    grid = np.zeros((-(-shape[0] // tile), -(-shape[1] // tile)), bool)
+    (rlo, rhi), (clo, chi) = _source_span(changed.shape[0], shape[0]), _source_span(changed.shape[1], shape[1])
+    # The output texels that read source texel i along an axis: lo <= i <= hi, a run of them.
+    first_r, last_r = np.searchsorted(rhi, ys, "left") // tile, (np.searchsorted(rlo, ys, "right") - 1) // tile
+    first_c, last_c = np.searchsorted(chi, xs, "left") // tile, (np.searchsorted(clo, xs, "right") - 1) // tile
+    for dr in range(int((last_r - first_r).max()) + 1):
+        for dc in range(int((last_c - first_c).max()) + 1):
+            grid[np.minimum(first_r + dr, last_r), np.minimum(first_c + dc, last_c)] = True
+    return [
+        (slice(r * tile, min((r + 1) * tile, shape[0])), slice(c * tile, min((c + 1) * tile, shape[1])))
+        for r, c in zip(*np.nonzero(grid))
+    ]
+
+
 def frame_data(
-    shot: Shot, surface: SurfaceMaps, droplets: dict[str, np.ndarray], wetness: np.ndarray
+    shot: Shot, surface: SurfaceMaps, droplets: dict[str, np.ndarray], wetness: np.ndarray,
+    maps_cache: TrailMapsCache | None = None,
 ) -> FrameData:
-    """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6)."""
+    """Droplet spheres and surface maps of one simulation frame (model.md sections 5, 6);
+    `maps_cache`: reuse the map tiles whose wetness did not change (a renderer's frames)."""
     alive = np.asarray(droplets["alive"], dtype=bool)
     a = np.asarray(droplets["radius"], dtype=np.float64)[alive]
     theta = shot.droplets.contact_angle
@@ -88,14 +253,7 @@ def frame_data(
     heading = np.tile(np.asarray(surface_frame(shot.surface.tilt)[0], dtype=np.float64), (n, 1))
     if "heading" in droplets:
         heading = np.asarray(droplets["heading"], dtype=np.float64)[alive].reshape(-1, 3)
-    dry = shot.trail.dry_roughness
-    dry_map = getattr(surface, "roughness", None)
-    if dry_map is not None:
-        dry = resample_to(np.asarray(dry_map, np.float32), wetness.shape)
-    rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
-    coat = (shot.trail.wet_coat * np.clip(wetness, 0.0, 1.0)).astype(np.float32)
-    wet_on_albedo = resample_to(np.clip(wetness, 0, 1).astype(np.float32), surface.albedo.shape[:2])
-    base = surface.albedo * (1.0 - shot.trail.wet_darkening * wet_on_albedo)[..., None]
+    rough, base, coat = trail_maps(shot, surface, wetness) if maps_cache is None else maps_cache(shot, surface, wetness)
     return FrameData(
         centres=centres,
         radii=sphere_radius(a, theta),
