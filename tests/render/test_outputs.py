@@ -86,10 +86,13 @@ def test_an_output_registered_by_name_reaches_the_exr_without_touching_the_loop(
     assert (channels["stripes.Y"] == 2).all() and header["stripes"] == "frame 2"
 
 
-def test_an_output_writing_an_undeclared_channel_is_refused(tmp_path, monkeypatch, render_variant):
+def test_an_output_writing_an_undeclared_channel_is_refused(tmp_path, monkeypatch, capsys, render_variant):
     monkeypatch.setitem(outputs.OUTPUTS, "stripes", Stripes(extra=True))
-    with pytest.raises(ValueError, match="undeclared.Y"):
-        main(["render", str(shot_file(tmp_path)), "--out", str(tmp_path / "o"), "--frames", "1", *SMALL])
+    # The frame queue (issue 16) reports a frame that raised, after its retries: exit 1 naming it.
+    argv = ["render", str(shot_file(tmp_path)), "--out", str(tmp_path / "o"), "--frames", "1", "--retries", "0"]
+    assert main([*argv, *SMALL]) == 1
+    err = capsys.readouterr().err
+    assert "ValueError: output 'stripes' computed" in err and "undeclared.Y" in err
     assert not list((tmp_path / "o" / "frames").glob("*.exr"))
 
 
