@@ -376,7 +376,8 @@ def test_a_named_scheduler_and_a_scheduler_file_render_the_same_frames(tmp_path,
     argv = ["render", str(shot), "--frames", "1-3", *RENDER_TINY]
     assert main([*argv, "--out", str(tmp_path / "a"), "--scheduler", address]) == 0
     assert f"{address}), 0 already there" in capsys.readouterr().out
-    cluster.client.write_scheduler_file(str(tmp_path / "scheduler.json"))
+    # What a scheduler file needs (Client.write_scheduler_file chokes on this version's metrics).
+    (tmp_path / "scheduler.json").write_text(json.dumps({"type": "Scheduler", "address": address}))
     assert main([*argv, "--out", str(tmp_path / "b"), "--scheduler-file", str(tmp_path / "scheduler.json")]) == 0
     assert main([*argv, "--out", str(tmp_path / "c")]) == 0  # in this process
     made = [{p.name: p.read_bytes() for p in (tmp_path / d / "frames").glob("*.exr")} for d in "abc"]
