@@ -42,14 +42,19 @@ def sample_bilinear(field: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarr
     return out.reshape(coords.shape[1:] + field.shape[2:])
 
 
-def resample_bilinear(field: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+def resample_bilinear(
+    field: np.ndarray, shape: tuple[int, int], rows_out: np.ndarray | None = None, cols_out: slice = slice(None)
+) -> np.ndarray:
     """field (rows, cols) resampled bilinearly to `shape`, texel centres aligned (the same uv), as
     float64: lerps a (1 - t) + b t along the columns, then the rows, so a field of ones stays
-    exactly ones."""
+    exactly ones. `rows_out` (indices) and `cols_out` (a slice): only that part of the result,
+    the same bytes as cutting it from the whole (the render patches its maps where they changed)."""
     src_rows, src_cols = field.shape
     rows, cols = shape
     fy = _fractional((np.arange(rows) + 0.5) / rows, src_rows)
-    fx = _fractional((np.arange(cols) + 0.5) / cols, src_cols)
+    fx = _fractional((np.arange(cols) + 0.5) / cols, src_cols)[cols_out]
+    if rows_out is not None:
+        fy = fy[rows_out]
     r0 = fy.astype(np.int64)
     c0 = fx.astype(np.int64)
     r1 = np.minimum(r0 + 1, src_rows - 1)
