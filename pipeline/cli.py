@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -23,6 +24,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be at least 0, got {value}")
     return value
 
 
@@ -102,25 +113,30 @@ def _progress_bar(desc: str) -> Callable[[int, int], None]:
 
 
 def parse_frames(text: str | None, total: int) -> list[int]:
-    """`--frames` as 1-based frame numbers: 'A-B', 'N' or 'A,B,C-D'; default all of the shot's."""
+    """`--frames` as farms write them (fileseq's syntax): '1-100', '1-100x5' (every 5th), '1,5,9'
+    and combinations ('1-5x2,10,20-22'), 1-based; sorted, each once; default all of the shot's."""
+    from fileseq import FrameSet, ParseException
+
     if text is None:
         return list(range(1, total + 1))
-    frames: set[int] = set()
-    for part in text.split(","):
-        lo, sep, hi = part.strip().partition("-")
-        try:
-            a = int(lo)
-            b = int(hi) if sep else a
-        except ValueError:
-            raise InputError(
-                f"--frames: cannot read {text!r} (expected e.g. 1-48 or 3 or 1,5,9-12)"
-            ) from None
-        if a < 1 or b < a:
+    hint = "expected e.g. 1-48, 1-48x4, 3 or 1,5,9-12"
+    try:
+        frame_set = FrameSet(text.replace(" ", ""))
+        numbers = list(frame_set)
+    except (ParseException, ValueError, TypeError, OverflowError):
+        raise InputError(f"--frames: cannot read {text!r} ({hint})") from None
+    if not numbers or any(int(f) != f for f in numbers):
+        raise InputError(f"--frames: cannot read {text!r} ({hint}; whole frame numbers)")
+    for part in text.split(","):  # fileseq reads '5-2' as 5, 4, 3, 2: we keep ranges ascending
+        bounds = re.match(r"\s*(\d+)-(\d+)", part)
+        if bounds and int(bounds[2]) < int(bounds[1]):
             raise InputError(f"--frames: bad range {part.strip()!r} (frames start at 1, ranges ascend)")
-        if b > total:
-            raise InputError(f"--frames: frame {b} is past the shot's last frame {total}")
-        frames.update(range(a, b + 1))
-    return sorted(frames)
+    frames = sorted({int(f) for f in numbers})
+    if frames[0] < 1:
+        raise InputError(f"--frames: bad range {text!r} (frames start at 1, ranges ascend)")
+    if frames[-1] > total:
+        raise InputError(f"--frames: frame {frames[-1]} is past the shot's last frame {total}")
+    return frames
 
 
 def parse_resolution(text: str) -> tuple[int, int]:
@@ -190,6 +206,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench.render import bench_render
 
         bench_render()
+    if args.what == "farm":
+        from .bench.farm import bench_farm
+
+        bench_farm()
     if args.what == "tests":
         from .testing.refcases import bench_image_suite
 
@@ -322,30 +342,23 @@ def prepare_render(args: argparse.Namespace, progress: Callable[[int, int], None
     return RenderJob(shot, frames, variant, sim, out)
 
 
-def cmd_render(args: argparse.Namespace) -> int:
-    from .render.loop import render_shot
-
-    job = prepare_render(args, progress=_progress_bar(f"simulate {args.shot.stem}"))
-    result = render_shot(
-        job.shot, job.out, job.frames, job.variant, overwrite=args.overwrite, preview=args.preview,
-        progress=_progress_bar(f"render {job.shot.shot.name}"), sim=job.sim,
-        finish=("movie",) if args.movie else (),
-    )
-    per_frame = sum(result.seconds) / max(len(result.seconds), 1)
-    denoising = (
-        f", {sum(result.denoise_seconds) / len(result.denoise_seconds):.2f} s of it denoising"
-        if result.denoise_seconds else ""
-    )
-    print(
-        f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
-        f"({per_frame:.2f} s/frame{denoising}, {job.variant}), {len(result.skipped)} already there"
-        + (f", {len(result.stale)} made from other settings rendered again" if result.stale else "")
-    )
-    if result.contact_sheet is not None:
-        print(result.contact_sheet)
-    for movie in result.finished.get("movie", []):
-        print(movie)
-    return 0
+def _shot_namespaces(args: argparse.Namespace) -> list[argparse.Namespace]:
+    """One namespace per SHOT of `droplets render a.toml b.toml`; with several, `--out DIR` puts
+    each shot in DIR/<shot name>."""
+    if len(args.shot) == 1:
+        return [argparse.Namespace(**{**vars(args), "shot": args.shot[0]})]
+    if args.sim is not None:
+        raise InputError("--sim: names one simulation; render several shots without it")
+    spaces, folders = [], {}
+    for given in args.shot:
+        name = load_shot(given / "shot.toml" if given.is_dir() else given, texture_required=False).shot.name
+        out = Path(args.out) / name if args.out is not None else None
+        folder = (out if out is not None else given if given.is_dir() else shot_paths(name).root).resolve()
+        if folder in folders:
+            raise InputError(f"{given}: renders into {folder}, as {folders[folder]} does (the same shot name twice?)")
+        folders[folder] = given
+        spaces.append(argparse.Namespace(**{**vars(args), "shot": given, "out": out}))
+    return spaces
 
 
 def cmd_movie(args: argparse.Namespace) -> int:
@@ -372,6 +385,66 @@ def cmd_movie(args: argparse.Namespace) -> int:
     for path in (written.mp4, written.mov, written.gif):
         if path is not None:
             print(path)
+    return 0
+
+
+def cmd_render(args: argparse.Namespace) -> int:
+    from .farm.cluster import check_runner_options, open_runner
+    from .farm.queue import ShotJob, run_queue
+
+    tls = {"tls_ca_file": args.tls_ca_file, "tls_cert": args.tls_cert, "tls_key": args.tls_key}
+    check_runner_options(args.workers, args.scheduler, args.scheduler_file, tls)
+    jobs = []
+    for space in _shot_namespaces(args):
+        job = prepare_render(space, progress=_progress_bar(f"simulate {space.shot.stem}"))
+        jobs.append(ShotJob(job.shot, job.sim, job.out, job.frames, job.variant, args.frames or "all"))
+    names = ", ".join(j.shot.shot.name for j in jobs)
+    with open_runner(
+        args.workers, args.scheduler, args.scheduler_file, tls, jobs[0].variant, args.retries
+    ) as runner:
+        queue = run_queue(
+            jobs, runner, chunk=args.chunk, retries=args.retries, overwrite=args.overwrite,
+            worker_failures=args.worker_failures if runner.remote or args.workers else None,
+            progress=_progress_bar(f"render {names}"),
+        )
+    from .render.loop import PREVIEW_FINISHERS
+    from .render.outputs import finishers
+
+    for result in queue.jobs:
+        job = result.job
+        # The finishers run here, on the frames on disk, once all are written; a movie only of a
+        # whole range (its frames must all be there).
+        movie = ("movie",) if args.movie and not result.failed else ()
+        wanted = (*movie, *(PREVIEW_FINISHERS if args.preview else ()))
+        made = {f.name: f.run(job.shot, job.out, job.frames) for f in finishers(wanted)}
+        sheet = next(iter(made.get("contact_sheet", [])), None)
+        per_frame = sum(result.seconds) / max(len(result.seconds), 1)
+        denoising = (
+            f", {sum(result.denoise_seconds) / len(result.denoise_seconds):.2f} s of it denoising"
+            if result.denoise_seconds else ""
+        )
+        print(
+            f"{len(result.rendered)} frames of {job.shot.shot.name} rendered into {job.out.frames} "
+            f"({per_frame:.2f} s/frame{denoising}, {job.variant}, {runner.name}), "
+            f"{len(result.skipped)} already there"
+            + (f", {len(result.stale)} made from other settings rendered again" if result.stale else "")
+        )
+        if sheet is not None:
+            print(sheet)
+        for movie in made.get("movie", []):
+            print(movie)
+    for worker, frames in queue.excluded_workers.items():
+        print(f"droplets: worker {worker} was given no more frames after failing {', '.join(frames)}", file=sys.stderr)
+    if queue.failed:
+        listed = "; ".join(f"{shot} {frame} ({error})" for shot, frame, error in queue.failed[:5])
+        more = f" and {len(queue.failed) - 5} more" if len(queue.failed) > 5 else ""
+        reports = ", ".join(str(r.report) for r in queue.jobs if r.failed)
+        print(
+            f"droplets: error: {len(queue.failed)} frames failed after {args.retries} retries: {listed}{more} "
+            f"(see {reports})",
+            file=sys.stderr,
+        )
+        return 1
     return 0
 
 
@@ -413,8 +486,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_preview)
 
     p = sub.add_parser("render", help="path-trace the simulated frames into EXR frames (Mitsuba 3)")
-    p.add_argument("shot", type=Path, metavar="SHOT", help="a shot file, or an output folder holding a simulation")
-    p.add_argument("--frames", metavar="RANGE", help="frames to render: 1-48, 7 or 1,5,9-12 (default: all)")
+    p.add_argument(
+        "shot", type=Path, metavar="SHOT", nargs="+",
+        help="shot files, or output folders holding a simulation (several: one queue)",
+    )
+    p.add_argument(
+        "--frames", metavar="RANGE", help="frames to render: 1-48, 1-48x4 (every 4th), 7 or 1,5,9-12 (default: all)"
+    )
     p.add_argument("--spp", type=_positive_int, metavar="N", help="samples per pixel (default: the shot's)")
     p.add_argument("--resolution", metavar="WxH", help="frame size in pixels, e.g. 640x360")
     p.add_argument("--variant", metavar="V", help="auto|cuda|llvm|scalar (default: the shot's, auto)")
@@ -437,6 +515,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--cryptomatte", action=argparse.BooleanOptionalAction, default=None,
         help="write Cryptomatte mattes per drop, surface, pane, backplate (default: render.cryptomatte)",
+    )
+    farm = p.add_argument_group("farm (default: render in this process)")
+    farm.add_argument("--workers", type=_positive_int, metavar="N", help="start a local Dask cluster of N workers")
+    farm.add_argument("--scheduler", metavar="ADDR", help="use the Dask scheduler at tcp://HOST:PORT or tls://...")
+    farm.add_argument("--scheduler-file", metavar="FILE", help="use the Dask scheduler a scheduler file names")
+    farm.add_argument("--tls-ca-file", metavar="FILE", help="TLS: the CA certificate (else Dask's config)")
+    farm.add_argument("--tls-cert", metavar="FILE", help="TLS: this client's certificate")
+    farm.add_argument("--tls-key", metavar="FILE", help="TLS: this client's private key")
+    farm.add_argument("--chunk", type=_positive_int, default=1, metavar="K", help="frames per task (default 1)")
+    farm.add_argument(
+        "--retries", type=_non_negative_int, default=2, metavar="N",
+        help="tries again a frame that raised, or whose worker died, N times (default 2)",
+    )
+    farm.add_argument(
+        "--worker-failures", type=_positive_int, default=3, metavar="N",
+        help="a worker that failed N different frames gets no more while others are healthy (default 3)",
     )
     p.set_defaults(func=cmd_render)
 
@@ -465,8 +559,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="print performance figures")
     p.add_argument(
-        "what", choices=["sim", "render", "tests"],
+        "what", choices=["sim", "render", "farm", "tests"],
         help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
+        "farm: the same frames in a plain loop and on 1 and 2 Dask workers; "
         "tests: wall time of the image-comparison suite",
     )
     p.set_defaults(func=cmd_bench)

@@ -18,6 +18,7 @@ import numpy as np
 from ..config import Shot
 from ..geometry import centre_depth, sphere_radius, surface_frame
 from ..io.simframes import SurfaceMaps
+from ..texels import resample_bilinear
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import numpy as np
 
 from .. import __version__
 from ..config import Shot
-from ..io.images import read_exr_header, write_exr
+from ..io.images import read_exr_header, remove_stale_partials, write_exr
 from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
 from .channels import GUIDES, aov_list, aov_slices, tensor_channels
 from .outputs import FrameContext, enabled_outputs, finishers
@@ -455,7 +455,6 @@ def _checked(output, shot: Shot, computed: dict[str, np.ndarray]) -> dict[str, n
 
 
 def _remove_stale_partials(paths: ShotPaths) -> None:
-    """A killed render leaves its temporary `.NAME.partial` behind: never a frame, safe to drop."""
-    if paths.frames.is_dir():
-        for tmp in paths.frames.glob(".*.partial"):
-            tmp.unlink(missing_ok=True)
+    """A killed render leaves its temporary file behind: drop those of dead processes of this host
+    only, never a peer's (farm workers and other renders write into the same folder)."""
+    remove_stale_partials(paths.frames)
