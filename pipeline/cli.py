@@ -187,6 +187,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench.render import bench_render
 
         bench_render()
+    if args.what == "noise":
+        from .bench.noise import bench_noise
+
+        bench_noise()
     if args.what == "tests":
         from .testing.refcases import bench_image_suite
 
@@ -399,8 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="print performance figures")
     p.add_argument(
-        "what", choices=["sim", "render", "tests"],
+        "what", choices=["sim", "render", "noise", "tests"],
         help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
+        "noise: RMSE against time per sampler (default and window shots); "
         "tests: wall time of the image-comparison suite",
     )
     p.set_defaults(func=cmd_bench)

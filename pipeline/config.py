@@ -31,6 +31,9 @@ DEFAULT_TEXTURE = "brick_wall"
 # The PBR texture set of [surface] (image paths relative to the shot file).
 PBR_KEYS = ("base_color", "height_map", "normal_map", "roughness_map")
 
+SamplerName = Literal["independent", "stratified", "multijitter", "orthogonal", "ldsampler"]
+"""Mitsuba's samplers a shot may choose (render.sampler; their pass rules: render/samplers.py)."""
+
 # Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
 SIMULATION_VERSION = 1
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
@@ -324,6 +327,14 @@ class RenderSection(_Section):
     transparent_shadows: bool = True
     """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
     Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""
+    sampler: SamplerName = "independent"
+    """Mitsuba sampler (render/samplers.py): `independent` (uniform random), `stratified`,
+    `multijitter`, `orthogonal` or `ldsampler` (low discrepancy). `ldsampler` and `orthogonal`
+    render a multiple of 4 spp (spp rounds up; the frame header says so)."""
+    clamp: float | None = Field(None, gt=0, le=1e9)
+    """Firefly clamp: a path sample's RGB radiance is scaled down so its largest channel is at most
+    this (biased: energy is lost; named in the frame header). None: unbiased. Needs
+    transparent_shadows (droplet_path does the clamping)."""
 
 
 class CameraSection(_Section):

@@ -25,6 +25,7 @@ from .. import __version__
 from ..config import Shot
 from ..io.images import read_exr, read_exr_header, to_srgb8, write_exr, write_png
 from ..io.simframes import ShotPaths, SurfaceMaps, read_droplets, read_manifest, read_surface_maps, read_trail
+from .samplers import pass_count, rendered_spp, sampler_passes
 
 REC709 = colour.RGB_COLOURSPACES["ITU-R BT.709"]
 # Coverage samples per pixel side for the droplet mask (n x n primary rays per pixel).
@@ -78,7 +79,11 @@ def frame_attributes(
         "chromaticities": chromaticities(),
         "shot": shot.shot.name,
         "frame": int(frame),
-        "spp": int(spp),
+        "spp": rendered_spp(shot.render.sampler, int(spp)),
+        **({} if rendered_spp(shot.render.sampler, int(spp)) == spp else {"sppRequested": int(spp)}),
+        "sampler": shot.render.sampler,
+        # The clamp lives in droplet_path; the scalar variant renders with Mitsuba's `path`.
+        **({} if shot.render.clamp is None or variant.startswith("scalar") else {"clamp": float(shot.render.clamp)}),
         "seed": int(seed),
         "variant": variant,
         "pipelineVersion": f"droplets {__version__}",
@@ -183,16 +188,9 @@ def sample_passes(
 ) -> list[int]:
     """Split `spp` samples per pixel into passes, largest first: each a power of two, at most
     `max_pass_spp`, with pixels x pass <= `limit`; they add up to `spp` exactly. The same
-    (pixels, spp, limit) always gives the same passes (so the same seeds and the same image)."""
-    if pixels < 1 or spp < 1:
-        raise ValueError(f"sample_passes: pixels ({pixels}) and spp ({spp}) must be positive")
-    if pixels > limit:
-        raise ValueError(f"sample_passes: {pixels} pixels exceed {limit} samples per pass even at 1 spp")
-    cap = 1 << (min(limit // pixels, max_pass_spp).bit_length() - 1)
-    passes = [cap] * (spp // cap)
-    rest = spp % cap
-    passes += [1 << b for b in reversed(range(rest.bit_length())) if rest >> b & 1]
-    return passes
+    (pixels, spp, limit) always gives the same passes (so the same seeds and the same image).
+    The `independent` sampler's rule; `samplers.sampler_passes` has every sampler's."""
+    return sampler_passes("independent", pixels, spp, limit, max_pass_spp)
 
 
 def pass_seed(seed: int, index: int) -> int:
@@ -283,21 +281,21 @@ class ShotRenderer:
         seed = frame if seed is None else seed
         film = self.scene.sensors()[0].film()
         pixels = int(np.prod(film.crop_size()))
-        if not dr.is_jit_v(self.mi.Float):  # scalar: blocks of whole pixels, no wavefront limit
+        sampler = self.shot.render.sampler
+        if not dr.is_jit_v(self.mi.Float) and sampler == "independent":  # scalar: no wavefront limit
             passes = [spp]
-        elif self.variant.startswith("cuda"):
-            passes = sample_passes(pixels, spp, self.pass_limit, CUDA_PASS_SPP)
-        else:
-            passes = sample_passes(pixels, spp, self.pass_limit)
+        else:  # each pass a power of two the sampler takes as it is (render/samplers.py)
+            top = CUDA_PASS_SPP if self.variant.startswith("cuda") else LLVM_BLOCK_LANES
+            passes = sampler_passes(sampler, pixels, spp, self.pass_limit, top)
         if len(passes) > 1 and not (0 <= seed < PASS_SEED_STRIDE and len(passes) <= 2**32 // PASS_SEED_STRIDE):
             raise ValueError(f"seed {seed} with {len(passes)} passes: pass seeds would overlap another frame's")
         if len(passes) == 1:  # one pass: the film's own average, bit for bit
-            return self._render_pass(pixels, spp, seed)
+            return self._render_pass(pixels, passes[0], seed)
         total = None
         for index, n in enumerate(passes):
             image = self._render_pass(pixels, n, pass_seed(seed, index)).astype(np.float64) * n
             total = image if total is None else total + image
-        return (total / spp).astype(np.float32)
+        return (total / sum(passes)).astype(np.float32)
 
     def _render_pass(self, pixels: int, spp: int, seed: int) -> np.ndarray:
         import drjit as dr
@@ -321,7 +319,7 @@ class ShotRenderer:
             return image[..., 8:11], image[..., 5:8]
         if self._guide_integrator is None:
             raise ValueError("denoise_guides: the renderer was built without render.denoise")
-        spp = 1 << (min(GUIDE_SPP, self.shot.render.spp).bit_length() - 1)
+        spp = pass_count(self.shot.render.sampler, min(GUIDE_SPP, self.shot.render.spp))
         guides = np.array(self.mi.render(self.scene, integrator=self._guide_integrator, spp=spp, seed=seed))
         return guides[..., 3:6].astype(np.float32), guides[..., 0:3].astype(np.float32)
 

@@ -33,6 +33,7 @@ from ..geometry import surface_frame
 from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
 from .frame import FrameData
+from .samplers import pass_count
 
 AIR_IOR = 1.000277
 DROP_PREFIX = "drop"
@@ -186,7 +187,7 @@ def _sensor(shot: Shot) -> dict[str, Any]:
             # spreads samples into neighbours that other threads add to; see loop.LLVM_BLOCK_LANES).
             "rfilter": {"type": "box"},
         },
-        "sampler": {"type": "independent", "sample_count": shot.render.spp},
+        "sampler": {"type": shot.render.sampler, "sample_count": pass_count(shot.render.sampler, shot.render.spp)},
     }
     if cam.aperture is not None:
         sensor.update(type="thinlens", aperture_radius=cam.aperture, focus_distance=cam.focus_distance)

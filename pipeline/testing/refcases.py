@@ -64,7 +64,9 @@ BASE = {
     "surface": {"texture": "brick", "size": [0.16, 0.09], "tilt": 90, "bump_height": 0.0},
     "droplets": {"count": 0, "contact_angle": 70},
     "trail": {"resolution": 128},
-    "render": {"resolution": [64, 36], "max_depth": 12},
+    # The z-test assumes independent samples (a stratified or low-discrepancy sampler's error is
+    # not the per-sample variance over sqrt(spp)): every case names the sampler, whatever the default.
+    "render": {"resolution": [64, 36], "max_depth": 12, "sampler": "independent"},
 }
 
 
@@ -153,7 +155,7 @@ def shipped_frame() -> CaseScene:
     """Frame 24 of the shipped default shot: dozens of droplets and their trails."""
     from ..sim.stage import make_simulation
 
-    shot = load_shot(scenes_dir() / "default.toml").with_overrides("render", resolution=(48, 48))
+    shot = load_shot(scenes_dir() / "default.toml").with_overrides("render", resolution=(48, 48), sampler="independent")
     surface = build_surface(shot.surface, seed=shot.shot.seed)
     sim = make_simulation(shot, surface)
     for _ in range(23):
@@ -365,6 +367,8 @@ def render_case(
     from ..render.frame import frame_data
     from ..render.scene import scene_dict
 
+    if scene.shot.render.sampler != "independent":
+        raise ValueError(f"image cases render with the independent sampler (the z-test's): {scene.shot.render.sampler}")
     mi.set_variant(variant)
     first = frame_data(scene.shot, scene.surface, scene.droplets, scene.wetness)
     desc = scene_dict(scene.shot, scene.surface, first, pool_size=len(first.radii), aovs=False)

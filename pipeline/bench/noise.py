@@ -1,0 +1,180 @@
+"""`droplets bench noise`: noise against time for each of Mitsuba's samplers (issue 17).
+
+For the default shot and window_rain, one mid-shot frame at a small resolution: the RMSE (linear
+RGB) against a high-spp `independent` reference (rendered once, cached in the temp folder under
+the reference shot's render key) for each sampler at 16, 64 and 256 spp, seconds per frame, the
+seconds each sampler needs to reach `independent`'s noise at 64 spp and its RMSE at the time
+`independent` takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured points); then the same
+after OIDN denoising. The reference's own noise is measured (two halves) and taken out of each
+RMSE. All ratios are against `independent` measured in this run, on this machine.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..config import load_shot
+from ..io.simframes import ShotPaths
+
+RESOLUTION = tuple(int(x) for x in os.environ.get("BENCH_NOISE_RES", "160x90").split("x"))
+SPP_LEVELS = tuple(int(x) for x in os.environ.get("BENCH_NOISE_SPP", "16,64,256").split(","))
+TARGET_SPP = 64  # the shots' production spp: `independent` there is the noise to reach
+PREVIEW_SPP = (16, 32)  # the quick preset's spp today (32, denoised) and the one to match it with
+REFERENCE_SPP = int(os.environ.get("BENCH_NOISE_REF_SPP", "8192"))
+SHOTS = tuple(os.environ.get("BENCH_NOISE_SHOTS", "default,window_rain").split(","))
+BASELINE = "independent"
+
+
+def cache_dir() -> Path:
+    return Path(tempfile.gettempdir()) / "droplets-bench-noise"
+
+
+def _rmse(image: np.ndarray, ref: np.ndarray, ref_mse: float) -> float:
+    """RMSE of `image` (H, W, >=3) against the reference, less the reference's own noise."""
+    mse = float(np.mean((image[..., :3].astype(np.float64) - ref) ** 2))
+    return math.sqrt(max(mse - ref_mse, 0.0))
+
+
+def reference(shot, sim: ShotPaths, frame: int, variant: str, spp: int = REFERENCE_SPP) -> tuple[np.ndarray, float]:
+    """(mean RGB (H, W, 3) float64, its own MSE): `independent` at `spp` in two halves of other
+    seeds than any measured render; cached under the reference shot's render key."""
+    from ..render.loop import ShotRenderer, frame_keys
+
+    ref_shot = shot.with_overrides("render", sampler="independent", spp=spp, denoise=False, clamp=None)
+    key = frame_keys(ref_shot, sim).render
+    path = cache_dir() / f"{shot.shot.name}-{key}-{frame:04d}.npz"
+    if path.exists():
+        data = np.load(path)
+        a, b = data["a"], data["b"]
+    else:
+        renderer = ShotRenderer(ref_shot, sim, [frame], variant)
+        start = time.perf_counter()
+        a, b = (renderer.render_frame(frame, spp=spp // 2, seed=s)[..., :3].astype(np.float64) for s in (501, 502))
+        print(f"  reference: {spp} spp in {time.perf_counter() - start:.0f} s, cached in {path}")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_suffix(".partial.npz")
+        np.savez(tmp, a=a, b=b)
+        tmp.replace(path)
+    # Var(mean of the halves) = E[(a - b)^2] / 4: the reference's own share of every MSE below.
+    return (a + b) / 2, float(np.mean((a - b) ** 2)) / 4
+
+
+def time_at(points: list[tuple[float, float]], rmse: float) -> float:
+    """Seconds to reach `rmse` from (seconds, RMSE) points: log-log interpolation between the two
+    around it, RMSE ~ 1/sqrt(t) outside the measured range."""
+    pts = sorted(points)
+    for (t0, r0), (t1, r1) in zip(pts, pts[1:], strict=False):
+        if min(r0, r1) <= rmse <= max(r0, r1) and r0 != r1:
+            f = math.log(rmse / r0) / math.log(r1 / r0)
+            return math.exp(math.log(t0) + f * math.log(t1 / t0))
+    t, r = pts[0] if rmse > pts[0][1] else pts[-1]
+    return t * (r / rmse) ** 2
+
+
+def rmse_at(points: list[tuple[float, float]], seconds: float) -> float:
+    """RMSE after `seconds`, the inverse of `time_at`."""
+    pts = sorted(points)
+    for (t0, r0), (t1, r1) in zip(pts, pts[1:], strict=False):
+        if t0 <= seconds <= t1:
+            f = math.log(seconds / t0) / math.log(t1 / t0)
+            return math.exp(math.log(r0) + f * math.log(r1 / r0))
+    t, r = pts[0] if seconds < pts[0][0] else pts[-1]
+    return r * math.sqrt(t / seconds)
+
+
+def _measure(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_levels) -> dict:
+    """{spp: (seconds, rmse, seconds with denoising, rmse denoised)} for the shot's sampler."""
+    from ..render.denoise import denoise
+    from ..render.loop import ShotRenderer
+
+    renderer = ShotRenderer(shot.with_overrides("render", denoise=True), sim, [frame], variant)
+    renderer.render_frame(frame, spp=4, seed=frame)  # compiles the kernels (not timed)
+    renderer.denoise_guides(renderer.render_frame(frame, spp=4), frame)
+    out = {}
+    for spp in spp_levels:
+        # Some samplers bake the sample count into the kernel: compile at this spp first, untimed.
+        renderer.render_frame(frame, spp=spp, seed=frame + 1)
+        start = time.perf_counter()
+        image = renderer.render_frame(frame, spp=spp, seed=frame)
+        seconds = time.perf_counter() - start
+        albedo, normal = renderer.denoise_guides(image, frame)
+        clean = denoise(image[..., :3], albedo, normal)
+        seconds_dn = time.perf_counter() - start
+        bias = float(image[..., :3].mean() / ref.mean() - 1)  # a sampler must not change the picture
+        out[spp] = (seconds, _rmse(image, ref, ref_mse), seconds_dn, _rmse(clean, ref, ref_mse), bias)
+    return out
+
+
+def _table(name: str, results: dict, col: int, baseline: dict) -> None:
+    """Print RMSE and time per spp, and the equal-noise / equal-time ratios against the baseline."""
+    base = [(v[col], v[col + 1]) for v in baseline.values()]
+    target = baseline[TARGET_SPP][col + 1] if TARGET_SPP in baseline else base[len(base) // 2][1]
+    t_target = time_at(base, target)
+    for sampler, by_spp in results.items():
+        pts = [(v[col], v[col + 1]) for v in by_spp.values()]
+        cells = "  ".join(f"{spp:>4} spp {v[col + 1]:.4f} {v[col]:5.2f} s" for spp, v in by_spp.items())
+        if col == 0:
+            cells += f"  mean {max((v[4] for v in by_spp.values()), key=abs):+.1%}"
+        t = time_at(pts, target)
+        r = rmse_at(pts, t_target)
+        print(
+            f"  {name:<5} {sampler:<12} {cells}  | to {BASELINE}@{TARGET_SPP}'s RMSE {target:.4f}: {t:6.2f} s "
+            f"({t / t_target:.2f}x) | RMSE at its time: {r / target:.2f}x"
+        )
+
+
+def bench_noise(
+    shots=SHOTS, resolution=RESOLUTION, spp_levels=SPP_LEVELS, samplers=None, ref_spp: int = REFERENCE_SPP
+) -> dict:
+    from ..render.samplers import SAMPLERS
+    from ..render.variants import choose_variant
+    from ..sim.stage import ensure_simulation
+    from ..testing.checkout import scenes_dir
+
+    samplers = SAMPLERS if samplers is None else samplers
+    samplers = (BASELINE, *[s for s in samplers if s != BASELINE])
+    variant = choose_variant("auto")
+    import drjit as dr
+
+    print(
+        f"noise against time, {resolution[0]}x{resolution[1]}, {variant}, {dr.thread_count()} drjit threads; "
+        f"RMSE in linear RGB against {ref_spp} spp of {BASELINE}, that reference's own noise taken out"
+    )
+    summary = {}
+    for name in shots:
+        shot = load_shot(scenes_dir() / f"{name}.toml").with_overrides(
+            "render", resolution=tuple(resolution), denoise=False, aovs=False
+        )
+        frame = (shot.shot.frames + 1) // 2
+        sim = ShotPaths(cache_dir() / name)
+        ensure_simulation(shot, sim, frame)
+        ref, ref_mse = reference(shot, sim, frame, variant, ref_spp)
+        print(f"{name}, frame {frame}: reference RMSE (its own noise) {math.sqrt(ref_mse):.4f}, "
+              f"mean {ref.mean():.4f}")
+        results = {}
+        for sampler in samplers:
+            results[sampler] = _measure(
+                shot.with_overrides("render", sampler=sampler), sim, frame, variant, ref, ref_mse, spp_levels
+            )
+        _table("noisy", results, 0, results[BASELINE])
+        _table("oidn", results, 2, results[BASELINE])
+        summary[name] = results
+        preview = {
+            s: _measure(shot.with_overrides("render", sampler=s), sim, frame, variant, ref, ref_mse, [spp])[spp]
+            for s, spp in ((BASELINE, PREVIEW_SPP[1]),)
+        }
+        best = min(samplers, key=lambda s: results[s][min(spp_levels)][3])
+        lo = results[best][min(spp_levels)]
+        b = preview[BASELINE]
+        print(
+            f"  preview: {BASELINE} {PREVIEW_SPP[1]} spp denoised RMSE {b[3]:.4f} in {b[2]:.2f} s; "
+            f"{best} {min(spp_levels)} spp denoised {lo[3]:.4f} in {lo[2]:.2f} s ({lo[3] / b[3]:.2f}x the RMSE, "
+            f"{lo[2] / b[2]:.2f}x the time)"
+        )
+    return summary
