@@ -37,7 +37,7 @@ SamplerName = Literal["independent", "stratified", "multijitter", "orthogonal", 
 # Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
 SIMULATION_VERSION = 1
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
-RENDER_VERSION = 2  # 2: box film filter, frames rendered in deterministic passes
+RENDER_VERSION = 3  # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights
 
 
 class ShotError(InputError):
@@ -327,7 +327,7 @@ class RenderSection(_Section):
     transparent_shadows: bool = True
     """Use the droplet-aware integrator `droplet_path`, whose shadow rays pass droplets with their
     Fresnel transmittance; false: Mitsuba's `path` (droplets cast black shadows under a sun)."""
-    sampler: SamplerName = "independent"
+    sampler: SamplerName = "multijitter"
     """Mitsuba sampler (render/samplers.py): `independent` (uniform random), `stratified`,
     `multijitter`, `orthogonal` or `ldsampler` (low discrepancy). `ldsampler` and `orthogonal`
     render a multiple of 4 spp (spp rounds up; the frame header says so)."""
@@ -335,6 +335,12 @@ class RenderSection(_Section):
     """Firefly clamp: a path sample's RGB radiance is scaled down so its largest channel is at most
     this (biased: energy is lost; named in the frame header). None: unbiased. Needs
     transparent_shadows (droplet_path does the clamping)."""
+
+    @model_validator(mode="after")
+    def _clamp_needs_droplet_path(self) -> RenderSection:
+        if self.clamp is not None and not self.transparent_shadows:
+            raise ValueError("clamp: needs transparent_shadows = true (the clamp is droplet_path's)")
+        return self
 
 
 class CameraSection(_Section):

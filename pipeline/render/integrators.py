@@ -49,6 +49,8 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         self.max_depth = int(props.get("max_depth", 12))
         self.rr_depth = int(props.get("rr_depth", 5))
         self.eta = float(props.get("eta", 1.333 / 1.000277))
+        # Firefly clamp (render.clamp): the largest channel a path sample's radiance may have; 0: off.
+        self.clamp = float(props.get("clamp", 0.0))
 
     def shadow_transmittance(
         self, scene: mi.Scene, si: mi.SurfaceInteraction3f, ds: mi.DirectionSample3f, active
@@ -154,6 +156,9 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             active_next &= ~rr_active | rr_continue
             active = active_next
 
+        if self.clamp > 0:  # scale the whole sample, so a clamped firefly keeps its hue
+            peak = dr.max(L)
+            L = dr.select(peak > self.clamp, L * (self.clamp / peak), L)
         return L, valid_ray, []
 
     def aov_names(self):

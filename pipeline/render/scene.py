@@ -238,9 +238,18 @@ def _lights(shot: Shot) -> dict[str, Any]:
     camera = camera_placement(shot)
     if light.type == "studio":
         window = STUDIO_WINDOW_RADIANCE * light.radiance
-        out["window"] = _area_light(window_centre(shot, camera), camera.target, light.window_size, window)
+        centre = window_centre(shot, camera)
+        out["window"] = _area_light(centre, camera.target, light.window_size, window)
         if light.environment > 0:
             out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.environment}}
+            # Shadow rays pick a light in proportion to sampling_weight (Mitsuba: 1 each). Weigh
+            # each by the irradiance it gives the surface (window: radiance x solid angle; sky:
+            # pi x radiance) so the dim sky no longer takes half of them. Unbiased (MIS sees the
+            # same pdf); measured in `droplets bench noise` (render/integrators.py header).
+            area = light.window_size[0] * light.window_size[1]
+            solid_angle = min(area / float(np.sum((centre - camera.target) ** 2)), 2 * math.pi)
+            out["window"]["emitter"]["sampling_weight"] = window * solid_angle
+            out["sky"]["sampling_weight"] = math.pi * light.environment
     elif light.type == "constant":
         out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.radiance}}
     elif light.type == "envmap":
@@ -369,6 +378,8 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     inner: dict[str, Any] = {"type": kind, "max_depth": shot.render.max_depth}
     if kind != "path":  # shadow rays weigh droplet interfaces by the droplets' own Fresnel
         inner["eta"] = shot.droplets.ior / AIR_IOR
+        if shot.render.clamp is not None:
+            inner["clamp"] = shot.render.clamp
     if not aovs:
         return inner
     return {"type": "aov", "aovs": "z:depth,n:sh_normal,alb:albedo", "image": inner}
