@@ -331,7 +331,9 @@ def test_sample_passes_cover_the_spp_exactly_and_stay_under_the_limit():
         sample_passes(1000, 4, limit=999)
 
 
-def simulated_renderer(tmp_path: Path, variant: str, resolution: tuple[int, int], spp: int, aovs: bool = True):
+def simulated_renderer(
+    tmp_path: Path, variant: str, resolution: tuple[int, int], spp: int, aovs: bool = True, **render_keys
+):
     from pipeline.config import load_shot
     from pipeline.io.simframes import ShotPaths
     from pipeline.render.loop import ShotRenderer
@@ -340,7 +342,7 @@ def simulated_renderer(tmp_path: Path, variant: str, resolution: tuple[int, int]
     shot_file = write_shot(tmp_path, text)
     sim = tmp_path / "sim"
     assert main(["simulate", str(shot_file), "--out", str(sim)]) == 0
-    shot = load_shot(shot_file).with_overrides("render", resolution=resolution, spp=spp)
+    shot = load_shot(shot_file).with_overrides("render", resolution=resolution, spp=spp, **render_keys)
     return ShotRenderer(shot, ShotPaths(sim), [2], variant)
 
 
@@ -408,3 +410,94 @@ def test_a_plain_install_renders_a_shipped_shot_from_another_folder(tmp_path):
     )
     assert run.returncode == 0, run.stderr[-2000:]
     assert (elsewhere / "outputs" / "sine" / "frames" / "sine.0002.exr").is_file()
+
+
+# --- samplers (render/samplers.py) -------------------------------------------------------------
+
+
+@pytest.mark.parametrize("sampler", ["independent", "stratified", "multijitter", "orthogonal", "ldsampler"])
+def test_every_sampler_renders_the_same_bytes_on_one_thread_and_in_passes(tmp_path, render_variant, sampler):
+    """24 spp at 96x54: passes the sampler takes as they are (16 + 4 + 4, or 4 x 6 for orthogonal),
+    byte-identical on one drjit thread and the default; a tiny pass limit splits them further,
+    again the same bytes every time, and the same picture up to noise."""
+    import drjit as dr
+
+    if not render_variant.startswith("llvm"):
+        pytest.skip("drjit's thread count is the LLVM backend's")
+    renderer = simulated_renderer(tmp_path, render_variant, (96, 54), 24, aovs=False, sampler=sampler)
+    kinds = {"independent": "Independent", "stratified": "Stratified", "multijitter": "Multijitter",
+             "orthogonal": "Orthogonal", "ldsampler": "LowDiscrepancy"}
+    assert str(renderer.scene.sensors()[0].sampler()).startswith(kinds[sampler])
+    threads = dr.thread_count()
+    images = [renderer.render_frame(2), renderer.render_frame(2)]
+    dr.set_thread_count(1)
+    try:
+        images.append(renderer.render_frame(2))
+    finally:
+        dr.set_thread_count(threads)
+    assert images[0].tobytes() == images[1].tobytes() == images[2].tobytes()
+    renderer.pass_limit = 96 * 54 * 4
+    split = renderer.render_frame(2)
+    assert split.tobytes() == renderer.render_frame(2).tobytes()
+    np.testing.assert_allclose(split[..., :3].mean((0, 1)), images[0][..., :3].mean((0, 1)), rtol=0.03)
+
+
+def test_sampler_passes_are_counts_mitsuba_keeps_and_sum_to_the_rendered_spp():
+    """Mitsuba rounds a count a sampler cannot stratify (stratified 8 -> 9, ldsampler 2 -> 4):
+    every pass must be one it keeps, a power of two, within the limits."""
+    import mitsuba as mi
+
+    from pipeline.render.samplers import SAMPLERS, pass_count, rendered_spp, sampler_passes
+
+    mi.set_variant("scalar_rgb")
+    for sampler in SAMPLERS:
+        mitsuba_sampler = mi.load_dict({"type": sampler, "sample_count": 4})
+        for pixels, spp, limit in [(100, 37, 800), (6, 1000, 50), (64 * 36, 5, 10**9), (10, 70000, 10**9), (9, 2, 99)]:
+            passes = sampler_passes(sampler, pixels, spp, limit, 16384)
+            assert sum(passes) == rendered_spp(sampler, spp) >= spp
+            assert passes == sorted(passes, reverse=True)
+            assert all(pixels * p <= limit and p <= 16384 for p in passes)
+            for p in set(passes) | {pass_count(sampler, spp)}:
+                assert p & (p - 1) == 0
+                mitsuba_sampler.set_sample_count(p)
+                assert mitsuba_sampler.sample_count() == p, (sampler, p)
+    assert sampler_passes("multijitter", 64 * 36, 32, 2**30, 16384) == [16, 16]
+    assert sampler_passes("ldsampler", 64 * 36, 5, 2**30, 16384) == [4, 4]
+    assert sampler_passes("orthogonal", 64 * 36, 64, 2**30, 16384) == [4] * 16
+    with pytest.raises(ValueError):
+        sampler_passes("ldsampler", 1000, 4, 3999, 16384)
+
+
+def test_the_frame_header_names_the_sampler_the_rendered_spp_and_the_clamp():
+    from pipeline.config import load_shot
+    from pipeline.render.loop import frame_attributes
+
+    shot = load_shot(ROOT / "scenes" / "default.toml")
+    plain = frame_attributes(shot, 1, 32, 1, "llvm_ad_rgb")
+    assert plain["sampler"] == shot.render.sampler and plain["spp"] == 32 and "sppRequested" not in plain
+    assert "clamp" not in plain
+    ld = shot.with_overrides("render", sampler="ldsampler", clamp=20.0)
+    header = frame_attributes(ld, 1, 6, 1, "llvm_ad_rgb")
+    assert (header["sampler"], header["spp"], header["sppRequested"], header["clamp"]) == ("ldsampler", 8, 6, 20.0)
+
+
+def test_the_clamp_bounds_every_sample_and_needs_droplet_path(tmp_path, render_variant):
+    from pipeline.config import ShotError
+
+    if render_variant.startswith("scalar"):
+        pytest.skip("the clamp is droplet_path's (not used by the scalar variant)")
+    renderer = simulated_renderer(tmp_path, render_variant, (64, 36), 4, aovs=False)
+    free = renderer.render_frame(2)
+    limit = float(np.percentile(free[..., :3], 50))
+    from pipeline.render.loop import ShotRenderer
+
+    clamped = ShotRenderer(
+        renderer.shot.with_overrides("render", clamp=limit), renderer.sim, [2], render_variant
+    ).render_frame(2)
+    assert free[..., :3].max() > 1.5 * limit
+    assert clamped[..., :3].max() <= limit * (1 + 1e-5)
+    from pipeline.config import load_shot
+
+    bad = write_shot(tmp_path, TINY + "clamp = 1.0\ntransparent_shadows = false\n", "bad.toml")
+    with pytest.raises(ShotError, match="clamp"):
+        load_shot(bad)
