@@ -52,6 +52,7 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         # Firefly clamp (render.clamp): the largest channel a path sample's radiance may have; 0: off.
         self.clamp = float(props.get("clamp", 0.0))
 
+    @dr.syntax
     def shadow_transmittance(
         self, scene: mi.Scene, si: mi.SurfaceInteraction3f, ds: mi.DirectionSample3f, active
     ):
@@ -62,9 +63,12 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         crossed = mi.Bool(False)
         ray = si.spawn_ray_to(ds.p)
         alive = mi.Bool(active)
-        for _ in range(SHADOW_PASSES):
+        passes = mi.UInt32(0)
+        # A loop a lane leaves at its first opaque hit or miss (most shadow rays: one intersection),
+        # rather than SHADOW_PASSES masked intersections for every lane (measured: bench noise).
+        while alive & (passes < SHADOW_PASSES):
             hit = scene.ray_intersect(ray, mi.RayFlags.Minimal, coherent=False, active=alive)
-            blocked = alive & hit.is_valid()
+            blocked = hit.is_valid()
             drop = blocked & _is_droplet(hit, ray)
             cos_i = dr.abs(dr.dot(hit.n, ray.d))
             fresnel = mi.fresnel(cos_i, self.eta)[0]
@@ -72,6 +76,7 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             alive &= drop
             crossed |= drop
             ray = mi.Ray3f(hit.spawn_ray_to(ds.p))
+            passes += 1
         # Still inside a stack of drops after SHADOW_PASSES: call it blocked (rare, and dark anyway).
         return dr.select(alive, 0.0, T), crossed
 
