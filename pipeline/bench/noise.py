@@ -2,8 +2,8 @@
 
 For the default shot and window_rain, one mid-shot frame at a small resolution: the RMSE (linear
 RGB) against a high-spp `independent` reference (rendered once, cached in the temp folder under
-the reference shot's render key) for each sampler at 16, 64 and 256 spp, seconds per frame, the
-seconds each sampler needs to reach `independent`'s noise at 64 spp and its RMSE at the time
+the reference shot's render key) for each sampler at 16, 64 and 256 spp, seconds per frame (the faster of
+two), the seconds each sampler needs to reach `independent`'s noise at 64 spp and its RMSE at the time
 `independent` takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured points); then the same
 after OIDN denoising. The reference's own noise is measured (two halves) and taken out of each
 RMSE. All ratios are against `independent` measured in this run, on this machine.
@@ -99,13 +99,17 @@ def _measure(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_l
     out = {}
     for spp in spp_levels:
         # Some samplers bake the sample count into the kernel: compile at this spp first, untimed.
+        # Then the faster of two timed frames (the machine is shared: the slower one is its noise).
         renderer.render_frame(frame, spp=spp, seed=frame + 1)
-        start = time.perf_counter()
-        image = renderer.render_frame(frame, spp=spp, seed=frame)
-        seconds = time.perf_counter() - start
-        albedo, normal = renderer.denoise_guides(image, frame)
-        clean = denoise(image[..., :3], albedo, normal)
-        seconds_dn = time.perf_counter() - start
+        seconds = seconds_dn = math.inf
+        for _ in range(2):
+            start = time.perf_counter()
+            image = renderer.render_frame(frame, spp=spp, seed=frame)
+            rendered = time.perf_counter()
+            albedo, normal = renderer.denoise_guides(image, frame)
+            clean = denoise(image[..., :3], albedo, normal)
+            seconds = min(seconds, rendered - start)
+            seconds_dn = min(seconds_dn, time.perf_counter() - start)
         bias = float(image[..., :3].mean() / ref.mean() - 1)  # a sampler must not change the picture
         out[spp] = (seconds, _rmse(image, ref, ref_mse), seconds_dn, _rmse(clean, ref, ref_mse), bias)
     return out
