@@ -2,11 +2,12 @@
 
 For the default shot and window_rain, one mid-shot frame at a small resolution: the RMSE (linear
 RGB) against a high-spp `independent` reference (rendered once, cached in the temp folder under
-the reference shot's render key) for each sampler at 16, 64 and 256 spp, seconds per frame (the faster of
-two), the seconds each sampler needs to reach `independent`'s noise at 64 spp and its RMSE at the time
-`independent` takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured points); then the same
-after OIDN denoising. The reference's own noise is measured (two halves) and taken out of each
-RMSE. All ratios are against `independent` measured in this run, on this machine.
+the reference shot's render key) for each sampler at 16, 64 and 256 spp; seconds per frame (the
+faster of two; the render passes, the frame's data already in the scene); the seconds each
+sampler needs to reach `independent`'s noise at 64 spp, and its RMSE at the time `independent`
+takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured points); then the same after OIDN
+denoising (guides and denoiser timed too). The reference's own noise is measured (two halves)
+and taken out of each RMSE. All ratios are against `independent` measured in this run.
 """
 
 from __future__ import annotations
@@ -96,6 +97,10 @@ def _measure(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_l
     renderer = ShotRenderer(shot.with_overrides("render", denoise=True), sim, [frame], variant)
     renderer.render_frame(frame, spp=4, seed=frame)  # compiles the kernels (not timed)
     renderer.denoise_guides(renderer.render_frame(frame, spp=4), frame)
+    # The scene now stays at this frame. A batch reads and uploads frame f + 1 while f renders
+    # (loop.render_shot); here every call would read it again from disk, a fixed cost (measured
+    # about 0.5 s at 160x90 on this machine) that is no sampler's and would flatten every ratio.
+    renderer.update = lambda frame: None
     out = {}
     for spp in spp_levels:
         # Some samplers bake the sample count into the kernel: compile at this spp first, untimed.

@@ -10,6 +10,10 @@ refracting through a droplet after a non-delta vertex was also brought by that v
 ray (straight through); the two are weighted by the MIS power heuristic from that vertex, so a
 sharp glossy lobe keeps its correctly refracted window highlight, and small lights (the sun)
 come through the shadow ray. Light seen through droplets from the camera stays as in `path`.
+Measured for noise (issue 17, `droplets bench noise`): the shots' remaining noise is mostly in
+the primary samples (fixed by the sampler, render/samplers.py) and in which light a shadow ray
+picks (scene.py weighs the studio lights); Russian roulette from depth 3, 5, 8 or 12 made no
+difference at equal time. `render.clamp` is the opt-in, biased firefly clamp.
 """
 
 from __future__ import annotations

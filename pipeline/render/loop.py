@@ -313,8 +313,9 @@ class ShotRenderer:
 
     def denoise_guides(self, image: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """(albedo, normal), each (H, W, 3) float32, of the frame the scene is at: the AOVs of
-        `image` when it has them, else a pass of the `aov` integrator alone at GUIDE_SPP (a power
-        of two up to SMALL_PASS_SPP, so byte-identical on every run and thread count)."""
+        `image` when it has them, else a pass of the `aov` integrator alone at the largest count up
+        to GUIDE_SPP the shot's sampler takes as it is (a power of two up to SMALL_PASS_SPP, so
+        byte-identical on every run and thread count)."""
         if image.shape[-1] >= 11:
             return image[..., 8:11], image[..., 5:8]
         if self._guide_integrator is None:

@@ -176,6 +176,28 @@ def test_lights_from_the_shot(render_variant, light, expect):
     assert scene_dict(plain, surface, first_frame(plain, surface, [], []), 0)["integrator"]["type"] == "path"
 
 
+def test_studio_shadow_rays_pick_each_light_by_the_irradiance_it_gives(render_variant):
+    """Mitsuba picks a shadow ray's light in proportion to `sampling_weight` (1 each by default,
+    which sent half of them to the dim sky): the window by radiance x solid angle, the sky by pi x
+    radiance. Unbiased (the image tests' references, made with equal weights, still pass)."""
+    import mitsuba as mi
+
+    from pipeline.render.scene import STUDIO_WINDOW_RADIANCE, camera_placement, scene_dict, window_centre
+
+    shot = small_shot(light={"type": "studio"})
+    surface = build_surface(shot.surface)
+    d = scene_dict(shot, surface, first_frame(shot, surface, [], []), 0)
+    target = camera_placement(shot).target
+    distance2 = float(np.sum((window_centre(shot, camera_placement(shot)) - target) ** 2))
+    window = STUDIO_WINDOW_RADIANCE * shot.light.radiance * np.prod(shot.light.window_size) / distance2
+    assert d["window"]["emitter"]["sampling_weight"] == pytest.approx(window)
+    assert d["sky"]["sampling_weight"] == pytest.approx(math.pi * shot.light.environment)
+    scene = mi.load_dict(d)
+    pdfs = [float(np.asarray(scene.pdf_emitter(i)).ravel()[0]) for i in range(len(scene.emitters()))]
+    assert sum(pdfs) == pytest.approx(1.0)
+    assert max(pdfs) == pytest.approx(window / (window + math.pi * shot.light.environment)) > 0.6
+
+
 # --- what Mitsuba sees -------------------------------------------------------------------------
 
 
