@@ -42,6 +42,7 @@ DEFAULT_TEXTURE = "brick_wall"
 # The PBR texture set of [surface] (image paths relative to the shot file).
 PBR_KEYS = ("base_color", "height_map", "normal_map", "roughness_map")
 
+ORTHOGONAL_MAX_SPP = 4 * 2**15
 SamplerName = Literal["independent", "stratified", "multijitter", "orthogonal", "ldsampler"]
 """Mitsuba's samplers a shot may choose (render.sampler; their pass rules: render/samplers.py)."""
 
@@ -249,6 +250,13 @@ class RenderSection(_Section):
     def _clamp_needs_droplet_path(self) -> RenderSection:
         if self.clamp is not None and not self.transparent_shadows:
             raise ValueError("clamp: needs transparent_shadows = true (the clamp is droplet_path's)")
+        # orthogonal renders in passes of 4 (render/samplers.py) and a frame has at most 2^15
+        # pass seeds (render/loop.py PASS_SEED_STRIDE): 131072 spp.
+        if self.sampler == "orthogonal" and self.spp > ORTHOGONAL_MAX_SPP:
+            raise ValueError(
+                f"spp: at most {ORTHOGONAL_MAX_SPP} with sampler = 'orthogonal' (it renders in passes of 4), "
+                f"got {self.spp}"
+            )
         return self
 
 

@@ -501,3 +501,12 @@ def test_the_clamp_bounds_every_sample_and_needs_droplet_path(tmp_path, render_v
     bad = write_shot(tmp_path, TINY + "clamp = 1.0\ntransparent_shadows = false\n", "bad.toml")
     with pytest.raises(ShotError, match="clamp"):
         load_shot(bad)
+
+
+def test_orthogonal_refuses_more_spp_than_its_passes_have_seeds_for(tmp_path):
+    from pipeline.config import ShotError, load_shot
+
+    load_shot(write_shot(tmp_path, TINY + 'sampler = "orthogonal"\nspp = 131072\n', "ok.toml"))
+    load_shot(write_shot(tmp_path, TINY + 'sampler = "multijitter"\nspp = 1000000\n', "mj.toml"))
+    with pytest.raises(ShotError, match="spp"):
+        load_shot(write_shot(tmp_path, TINY + 'sampler = "orthogonal"\nspp = 131076\n', "bad.toml"))
