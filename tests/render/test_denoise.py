@@ -64,17 +64,26 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)))
 
 
+# Measured here: 0.59 (independent) and 0.64 (multijitter). Before the studio lights were weighed
+# by their irradiance the noisy 4 spp frame was 2.6x noisier and the ratio 0.34: the denoised
+# error is lower now (0.014 against 0.019), there is just less noise left to take off.
 @needs_oidn
-def test_denoised_4spp_is_closer_to_the_reference_than_the_noisy_frame(tmp_path, tiny, render_variant):
-    shot, sim = tiny
-    assert render(shot, sim, tmp_path / "ref", "--spp", "256") == 0
+@pytest.mark.parametrize(("sampler", "most"), [("independent", 0.75), ("multijitter", 0.75)])
+def test_denoised_4spp_is_closer_to_the_reference_than_the_noisy_frame(tmp_path, render_variant, sampler, most):
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(TINY + f'[render]\nsampler = "{sampler}"\n')
+    sim = tmp_path / "sim"
+    assert main(["simulate", str(shot), "--out", str(sim)]) == 0
+    # The reference's own noise is a floor under both RMSEs: 1024 spp keeps it well below them.
+    assert render(shot, sim, tmp_path / "ref", "--spp", "1024") == 0
     assert render(shot, sim, tmp_path / "dn", "--spp", "4", "--denoise") == 0
     reference = read_exr(frame(tmp_path / "ref"))[0]["RGBA"][..., :3]
     channels, header = read_exr(frame(tmp_path / "dn"))
     noisy = channels["noisy"]  # read_exr groups noisy.R/G/B into one layer
     denoised = channels["RGBA"][..., :3]
     ratio = rmse(denoised, reference) / rmse(noisy, reference)
-    assert ratio < 0.5, f"denoised/noisy RMSE against 256 spp: {ratio:.3f}"
+    print(f"{sampler}: denoised/noisy RMSE against 1024 spp: {ratio:.3f}")
+    assert ratio < most, f"denoised/noisy RMSE against 1024 spp: {ratio:.3f}"
     assert header["denoised"].startswith("oidn ")
 
 

@@ -195,7 +195,8 @@ def test_studio_shadow_rays_pick_each_light_by_the_irradiance_it_gives(render_va
     scene = mi.load_dict(d)
     pdfs = [float(np.asarray(scene.pdf_emitter(i)).ravel()[0]) for i in range(len(scene.emitters()))]
     assert sum(pdfs) == pytest.approx(1.0)
-    assert max(pdfs) == pytest.approx(window / (window + math.pi * shot.light.environment)) > 0.6
+    share = window / (window + math.pi * shot.light.environment)
+    assert max(pdfs) == pytest.approx(share) and share > 0.6
 
 
 # --- what Mitsuba sees -------------------------------------------------------------------------

@@ -21,7 +21,9 @@ def small_shot(**sections) -> Shot:
         "shot": {"name": "shapes", "frames": 4, "seed": 1},
         "surface": {"texture": "brick", "size": [0.2, 0.2], "tilt": 90},
         "trail": {"resolution": 64},
-        "render": {"resolution": list(RES), "spp": 16, "droplet_geometry": "caps"},
+        # Independent samples: these tests render with mi.render directly (any spp) and measure
+        # changes in units of a reseeded render's noise.
+        "render": {"resolution": list(RES), "spp": 16, "droplet_geometry": "caps", "sampler": "independent"},
     }
     for name, values in sections.items():
         data.setdefault(name, {}).update(values)
