@@ -210,6 +210,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench.farm import bench_farm
 
         bench_farm()
+    if args.what == "noise":
+        from .bench.noise import bench_noise
+
+        bench_noise()
     if args.what == "tests":
         from .testing.refcases import bench_image_suite
 
@@ -559,9 +563,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="print performance figures")
     p.add_argument(
-        "what", choices=["sim", "render", "farm", "tests"],
+        "what", choices=["sim", "render", "farm", "noise", "tests"],
         help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
         "farm: the same frames in a plain loop and on 1 and 2 Dask workers; "
+        "noise: RMSE against time per sampler (default and window shots); "
         "tests: wall time of the image-comparison suite",
     )
     p.set_defaults(func=cmd_bench)

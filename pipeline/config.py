@@ -42,10 +42,14 @@ DEFAULT_TEXTURE = "brick_wall"
 # The PBR texture set of [surface] (image paths relative to the shot file).
 PBR_KEYS = ("base_color", "height_map", "normal_map", "roughness_map")
 
+ORTHOGONAL_MAX_SPP = 4 * 2**15
+SamplerName = Literal["independent", "stratified", "multijitter", "orthogonal", "ldsampler"]
+"""Mitsuba's samplers a shot may choose (render.sampler; their pass rules: render/samplers.py)."""
+
 # Bumped whenever the simulation's numerics change, so stale simulation output is recomputed.
 SIMULATION_VERSION = 1
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
-RENDER_VERSION = 2  # 2: box film filter, frames rendered in deterministic passes
+RENDER_VERSION = 3  # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights
 
 
 class ShotError(InputError):
@@ -244,10 +248,28 @@ class RenderSection(_Section):
     """Also write Cryptomatte mattes (Psyop spec 1.1, layer `CryptoObject`, six ranks):
     `drop_<id>` per drop (ids stable over the shot), `surface`, `pane`, `backplate`."""
 
+    sampler: SamplerName = "multijitter"
+    """Mitsuba sampler (render/samplers.py): `independent` (uniform random), `stratified`,
+    `multijitter`, `orthogonal` or `ldsampler` (low discrepancy). `ldsampler` and `orthogonal`
+    render a multiple of 4 spp (spp rounds up; the frame header says so)."""
+    clamp: float | None = Field(None, gt=0, le=1e9)
+    """Firefly clamp: a path sample's RGB radiance is scaled down so its largest channel is at most
+    this (biased: energy is lost; named in the frame header). None: unbiased. Needs
+    transparent_shadows (droplet_path does the clamping)."""
+
     @model_validator(mode="after")
-    def _ray_depth_needs_aovs(self) -> RenderSection:
+    def _consistent(self) -> RenderSection:
         if self.ray_depth and not self.aovs:
             raise ValueError("ray_depth is written beside Z, which needs aovs = true")
+        if self.clamp is not None and not self.transparent_shadows:
+            raise ValueError("clamp: needs transparent_shadows = true (the clamp is droplet_path's)")
+        # orthogonal renders in passes of 4 (render/samplers.py) and a frame has at most 2^15
+        # pass seeds (render/loop.py PASS_SEED_STRIDE): 131072 spp.
+        if self.sampler == "orthogonal" and self.spp > ORTHOGONAL_MAX_SPP:
+            raise ValueError(
+                f"spp: at most {ORTHOGONAL_MAX_SPP} with sampler = 'orthogonal' (it renders in passes of 4), "
+                f"got {self.spp}"
+            )
         return self
 
 

@@ -12,6 +12,7 @@ import numpy as np
 from ..config import Shot
 from ..geometry import surface_frame
 from .plugins import scalar_transform, vec
+from .samplers import pass_count
 
 # Default-camera margin around the surface, as a fraction of its size.
 FRAME_MARGIN = 1.06
@@ -85,7 +86,7 @@ def sensor_dict(shot: Shot) -> dict[str, Any]:
             # spreads samples into neighbours that other threads add to; see loop.LLVM_BLOCK_LANES).
             "rfilter": {"type": "box"},
         },
-        "sampler": {"type": "independent", "sample_count": shot.render.spp},
+        "sampler": {"type": shot.render.sampler, "sample_count": pass_count(shot.render.sampler, shot.render.spp)},
     }
     if cam.aperture is not None:
         sensor.update(type="thinlens", aperture_radius=cam.aperture, focus_distance=cam.focus_distance)

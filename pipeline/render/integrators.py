@@ -10,6 +10,10 @@ refracting through a droplet after a non-delta vertex was also brought by that v
 ray (straight through); the two are weighted by the MIS power heuristic from that vertex, so a
 sharp glossy lobe keeps its correctly refracted window highlight, and small lights (the sun)
 come through the shadow ray. Light seen through droplets from the camera stays as in `path`.
+Measured for noise (issue 17, `droplets bench noise`): the shots' remaining noise is mostly in
+the primary samples (fixed by the sampler, render/samplers.py) and in which light a shadow ray
+picks (scene.py weighs the studio lights); Russian roulette from depth 3, 5, 8 or 12 made no
+difference at equal time. `render.clamp` is the opt-in, biased firefly clamp.
 """
 
 from __future__ import annotations
@@ -49,7 +53,10 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         self.max_depth = int(props.get("max_depth", 12))
         self.rr_depth = int(props.get("rr_depth", 5))
         self.eta = float(props.get("eta", 1.333 / 1.000277))
+        # Firefly clamp (render.clamp): the largest channel a path sample's radiance may have; 0: off.
+        self.clamp = float(props.get("clamp", 0.0))
 
+    @dr.syntax
     def shadow_transmittance(
         self, scene: mi.Scene, si: mi.SurfaceInteraction3f, ds: mi.DirectionSample3f, active
     ):
@@ -60,9 +67,12 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         crossed = mi.Bool(False)
         ray = si.spawn_ray_to(ds.p)
         alive = mi.Bool(active)
-        for _ in range(SHADOW_PASSES):
+        passes = mi.UInt32(0)
+        # A loop a lane leaves at its first opaque hit or miss (most shadow rays: one intersection),
+        # rather than SHADOW_PASSES masked intersections for every lane (measured: bench noise).
+        while alive & (passes < SHADOW_PASSES):
             hit = scene.ray_intersect(ray, mi.RayFlags.Minimal, coherent=False, active=alive)
-            blocked = alive & hit.is_valid()
+            blocked = hit.is_valid()
             drop = blocked & _is_droplet(hit, ray)
             cos_i = dr.abs(dr.dot(hit.n, ray.d))
             fresnel = mi.fresnel(cos_i, self.eta)[0]
@@ -70,6 +80,7 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             alive &= drop
             crossed |= drop
             ray = mi.Ray3f(hit.spawn_ray_to(ds.p))
+            passes += 1
         # Still inside a stack of drops after SHADOW_PASSES: call it blocked (rare, and dark anyway).
         return dr.select(alive, 0.0, T), crossed
 
@@ -154,6 +165,9 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
             active_next &= ~rr_active | rr_continue
             active = active_next
 
+        if self.clamp > 0:  # scale the whole sample, so a clamped firefly keeps its hue
+            peak = dr.max(L)
+            L = dr.select(peak > self.clamp, L * (self.clamp / peak), L)
         return L, valid_ray, []
 
     def aov_names(self):

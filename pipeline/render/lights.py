@@ -82,9 +82,18 @@ def lights_dict(shot: Shot) -> dict[str, Any]:
     camera = camera_placement(shot)
     if light.type == "studio":
         window = STUDIO_WINDOW_RADIANCE * light.radiance
-        out["window"] = _area_light(window_centre(shot, camera), camera.target, light.window_size, window)
+        centre = window_centre(shot, camera)
+        out["window"] = _area_light(centre, camera.target, light.window_size, window)
         if light.environment > 0:
             out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.environment}}
+            # Shadow rays pick a light in proportion to sampling_weight (Mitsuba: 1 each). Weigh
+            # each by the irradiance it gives the surface (window: radiance x solid angle; sky:
+            # pi x radiance) so the dim sky no longer takes half of them. Unbiased (MIS sees the
+            # same pdf); measured in `droplets bench noise` (render/integrators.py header).
+            area = light.window_size[0] * light.window_size[1]
+            solid_angle = min(area / float(np.sum((centre - camera.target) ** 2)), 2 * math.pi)
+            out["window"]["emitter"]["sampling_weight"] = window * solid_angle
+            out["sky"]["sampling_weight"] = math.pi * light.environment
     elif light.type == "constant":
         out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.radiance}}
     elif light.type == "envmap":

@@ -59,6 +59,8 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     inner: dict[str, Any] = {"type": kind, "max_depth": shot.render.max_depth}
     if kind != "path":  # shadow rays weigh droplet interfaces by the droplets' own Fresnel
         inner["eta"] = shot.droplets.ior / AIR_IOR
+        if shot.render.clamp is not None:
+            inner["clamp"] = shot.render.clamp
     if not aovs:
         return inner
     return {"type": "aov", "aovs": aov_list(), "image": inner}
