@@ -178,6 +178,13 @@ def cmd_preview(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_stats(args: argparse.Namespace) -> int:
+    from .stats import format_stats, shot_stats
+
+    print(format_stats(shot_stats(args.outdir), per_frame=args.frames))
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     if args.what == "sim":
         from .bench.sim import bench_sim
@@ -369,6 +376,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("shot", type=Path, metavar="SHOT")
     p.add_argument("--out", type=Path, help="output folder (default: outputs/<shot name>)")
     p.set_defaults(func=cmd_preview)
+
+    p = sub.add_parser("stats", help="a simulated shot's motion figures: runners, merges, pearls, water, meander")
+    p.add_argument("outdir", type=Path, metavar="OUTDIR", help="a shot's output folder (holding sim/)")
+    p.add_argument("--frames", action="store_true", help="also print the counts frame by frame")
+    p.set_defaults(func=cmd_stats)
 
     p = sub.add_parser("render", help="path-trace the simulated frames into EXR frames (Mitsuba 3)")
     p.add_argument("shot", type=Path, metavar="SHOT", help="a shot file, or an output folder holding a simulation")

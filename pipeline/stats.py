@@ -1,0 +1,251 @@
+"""`droplets stats OUTDIR`: a shot's motion figures, read from its simulation frame files only.
+
+Drops are tracked by their stable `id` (model.md 7); everything here is measured from what was
+written (positions, velocities, radii, masses, alive, parent), never from the simulator's state,
+so it judges any model's output the same way (issue 14's goals are stated in these figures).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import tomllib
+from scipy.spatial import cKDTree
+
+from .errors import InputError
+from .io.simframes import ShotPaths, read_droplets, read_manifest
+
+RUNNING = 0.01  # m/s: "a runner" (issue 14)
+MOVING = 0.005  # m/s: "a drop running" in the default shot's goal; also what makes a run
+MIN_RUN = 0.05  # m: runs shorter than this are not measured for meander or speed variation
+BIN = 0.5  # s
+
+
+@dataclass
+class Track:
+    """One drop's rows over the frames it was written in (2-D surface coordinates, metres)."""
+
+    frames: list[int] = field(default_factory=list)
+    xy: list[np.ndarray] = field(default_factory=list)
+    speed: list[float] = field(default_factory=list)
+    radius: list[float] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class Run:
+    id: int
+    frames: tuple[int, int]
+    length: float  # m, along the path
+    sideways: float  # largest distance from the chord, in contact radii
+    speed_cv: float  # std / mean of the speed along the run
+
+
+@dataclass
+class ShotStats:
+    name: str
+    fps: float
+    frames: int
+    live: np.ndarray  # per frame
+    running: np.ndarray  # per frame, > RUNNING
+    moving: np.ndarray  # per frame, > MOVING
+    overlaps: np.ndarray  # per frame: pairs of live drops whose contact discs overlap
+    merges: np.ndarray  # per frame: drops absorbed by another
+    pearls: np.ndarray  # per frame: new drops with a parent (shed from a runner)
+    arrivals: np.ndarray  # per frame: new drops without a parent (rain)
+    bins: list[tuple[float, float, int, int]]  # (t0, t1, distinct runners, new runners)
+    runners: int  # ids ever faster than RUNNING
+    new_runners: int  # of those, not running in frame 1
+    runners_not_initial: int  # of those, ids beyond the shot's initial drops (beads, rain, pearls)
+    runs: list[Run]
+    pearl_spacing_cv: list[float]  # per parent with at least 3 pearls: std/mean of consecutive spacings
+    water_in: float  # kg: frame 1's drops plus every arrival seen
+    water_on: float  # kg in live drops, last frame
+    water_out: float  # kg that ran off the surface
+    water_left: float  # kg left as film (in - on - out)
+
+
+def _shot_info(paths: ShotPaths) -> dict:
+    try:
+        return tomllib.loads(paths.shot_file.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as exc:
+        raise InputError(f"{paths.shot_file}: cannot read the shot file of this output ({exc})") from None
+
+
+def overlapping_pairs(xy: np.ndarray, radius: np.ndarray) -> int:
+    """Pairs of discs (centre xy, radius) with centre distance < the sum of their radii."""
+    if len(xy) < 2:
+        return 0
+    tree = cKDTree(xy)
+    pairs = tree.query_pairs(2.0 * float(radius.max()), output_type="ndarray")
+    if not len(pairs):
+        return 0
+    d = np.linalg.norm(xy[pairs[:, 0]] - xy[pairs[:, 1]], axis=1)
+    return int(np.count_nonzero(d < radius[pairs[:, 0]] + radius[pairs[:, 1]]))
+
+
+def chord_deviation(xy: np.ndarray) -> float:
+    """Largest distance of a path's points from the straight line through its ends (metres)."""
+    d = xy[-1] - xy[0]
+    n = float(np.hypot(*d))
+    if n == 0.0:
+        return float(np.max(np.linalg.norm(xy - xy[0], axis=1)))
+    rel = xy - xy[0]
+    return float(np.max(np.abs(rel[:, 0] * d[1] - rel[:, 1] * d[0])) / n)
+
+
+def split_runs(track: Track, threshold: float = MOVING) -> list[tuple[int, int]]:
+    """Index spans [i, j] of consecutive written frames in which the drop moves faster than threshold."""
+    spans, start = [], None
+    for k, (f, s) in enumerate(zip(track.frames, track.speed)):
+        contiguous = k > 0 and f == track.frames[k - 1] + 1
+        if s > threshold and (start is None or contiguous):
+            start = k if start is None else start
+        else:
+            if start is not None and k - 1 > start:
+                spans.append((start, k - 1))
+            start = k if s > threshold else None
+    if start is not None and len(track.frames) - 1 > start:
+        spans.append((start, len(track.frames) - 1))
+    return spans
+
+
+def measure_runs(tracks: dict[int, Track], min_length: float = MIN_RUN) -> list[Run]:
+    runs = []
+    for ident, tr in tracks.items():
+        for i, j in split_runs(tr):
+            xy = np.stack(tr.xy[i : j + 1])
+            length = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1)))
+            if length < min_length:
+                continue
+            a = float(np.median(tr.radius[i : j + 1]))
+            speed = np.asarray(tr.speed[i : j + 1])
+            runs.append(Run(ident, (tr.frames[i], tr.frames[j]), length, chord_deviation(xy) / a,
+                            float(np.std(speed) / np.mean(speed))))
+    return runs
+
+
+def shot_stats(root: str | Path) -> ShotStats:
+    paths = ShotPaths(Path(root))
+    info = _shot_info(paths)
+    manifest = read_manifest(paths)
+    if manifest is None:
+        raise InputError(f"{paths.manifest}: no simulation here (or an incomplete one); simulate the shot first")
+    frames = int(manifest["frames"])
+    fps = float(info["shot"]["fps"])
+    width, height = info["surface"]["size"]
+    initial = int(info.get("droplets", {}).get("count", 0))
+    size = np.array([width, height], dtype=np.float64)
+
+    live, running, moving, overlaps, merges, pearls, arrivals = (np.zeros(frames, np.int64) for _ in range(7))
+    tracks: dict[int, Track] = {}
+    seen: set[int] = set()
+    onset: dict[int, int] = {}  # id -> first frame it ran
+    pearl_birth: dict[int, list[tuple[int, int, np.ndarray]]] = {}  # parent -> (frame, id, xy)
+    water_in = water_out = water_on = 0.0
+    for f in range(1, frames + 1):
+        t = read_droplets(paths.droplets(f))
+        ids = t["id"]
+        alive = t["alive"].astype(bool)
+        xy = t["uv"] * size
+        speed = np.linalg.norm(t["velocity"], axis=1)
+        parent = t["parent"] if "parent" in t else np.full(len(ids), -1, np.int64)
+        k = f - 1
+        live[k] = int(alive.sum())
+        running[k] = int(np.count_nonzero(alive & (speed > RUNNING)))
+        moving[k] = int(np.count_nonzero(alive & (speed > MOVING)))
+        overlaps[k] = overlapping_pairs(xy[alive], t["radius"][alive])
+        gone = ~alive
+        merges[k] = int(np.count_nonzero(gone & (parent >= 0)))
+        off = gone & (parent < 0) & np.any((t["uv"] < 0.0) | (t["uv"] > 1.0), axis=1)
+        water_out += float(np.sum(t["mass"][off]))
+        for r in np.flatnonzero([i not in seen for i in ids.tolist()]):
+            i = int(ids[r])
+            seen.add(i)
+            if f == 1:
+                water_in += float(t["mass"][r])
+            elif parent[r] >= 0:
+                pearls[k] += 1
+                pearl_birth.setdefault(int(parent[r]), []).append((f, i, xy[r]))
+            else:
+                arrivals[k] += 1
+                water_in += float(t["mass"][r])
+        for r in np.flatnonzero(alive):
+            i = int(ids[r])
+            tr = tracks.setdefault(i, Track())
+            tr.frames.append(f)
+            tr.xy.append(xy[r])
+            tr.speed.append(float(speed[r]))
+            tr.radius.append(float(t["radius"][r]))
+            if speed[r] > RUNNING and i not in onset:
+                onset[i] = f
+        if f == frames:
+            water_on = float(np.sum(t["mass"][alive]))
+
+    times = np.arange(frames) / fps
+    bins = []
+    t0 = 0.0
+    while t0 < times[-1] + 1e-9:
+        t1 = t0 + BIN
+        sel = set(np.flatnonzero((times >= t0 - 1e-9) & (times < t1 - 1e-9)) + 1)
+        distinct = {i for i, tr in tracks.items() for fr, s in zip(tr.frames, tr.speed) if fr in sel and s > RUNNING}
+        new = sum(1 for i, fr in onset.items() if fr in sel and fr > 1)
+        bins.append((t0, min(t1, times[-1] + 1.0 / fps), len(distinct), new))
+        t0 = t1
+    spacing_cv = []
+    for births in pearl_birth.values():
+        if len(births) < 3:
+            continue
+        births.sort(key=lambda b: (b[0], b[1]))
+        gaps = np.linalg.norm(np.diff(np.stack([b[2] for b in births]), axis=0), axis=1)
+        if np.mean(gaps) > 0:
+            spacing_cv.append(float(np.std(gaps) / np.mean(gaps)))
+    return ShotStats(
+        name=str(info["shot"].get("name", paths.root.name)), fps=fps, frames=frames,
+        live=live, running=running, moving=moving, overlaps=overlaps, merges=merges, pearls=pearls,
+        arrivals=arrivals, bins=bins, runners=len(onset), new_runners=sum(1 for fr in onset.values() if fr > 1),
+        runners_not_initial=sum(1 for i in onset if i >= initial), runs=measure_runs(tracks),
+        pearl_spacing_cv=spacing_cv, water_in=water_in, water_on=water_on, water_out=water_out,
+        water_left=water_in - water_on - water_out,
+    )
+
+
+def _median(values) -> str:
+    return f"{np.median(values):.3g}" if len(values) else "-"
+
+
+def format_stats(s: ShotStats, per_frame: bool = False) -> str:
+    lines = [f"shot {s.name}: {s.frames} frames at {s.fps:g} fps ({(s.frames - 1) / s.fps:.2f} s)"]
+    lines.append(f"drops live: first {s.live[0]}, last {s.live[-1]}, most {s.live.max()}")
+    later = s.moving[1:]  # frame 1 is the initial state: every drop starts at rest
+    lines.append(
+        f"frames 2-{s.frames} with a drop > {MOVING * 1000:g} mm/s: {int(np.count_nonzero(later))} of {len(later)}"
+        + (f" (first without: frame {int(np.argmin(later > 0)) + 2})" if np.any(later == 0) else "")
+    )
+    lines.append(f"runners (ever > {RUNNING * 100:g} cm/s): {s.runners}; started after frame 1: {s.new_runners}; "
+                 f"not among the initial drops: {s.runners_not_initial}")
+    lines.append(f"per {BIN:g} s bin: distinct runners / new runners")
+    lines.append("  " + "  ".join(f"[{a:.1f},{b:.2f}) {n}/{m}" for a, b, n, m in s.bins))
+    lines.append(f"merges: {int(s.merges.sum())}; pearls: {int(s.pearls.sum())}; arrivals: {int(s.arrivals.sum())}")
+    lines.append(f"overlapping pairs: {int(s.overlaps.sum())} in all, "
+                 f"{int(np.count_nonzero(s.overlaps))} frames with any")
+    sideways = [r.sideways for r in s.runs]
+    cv = [r.speed_cv for r in s.runs]
+    lines.append(
+        f"runs >= {MIN_RUN * 100:g} cm: {len(s.runs)}; sideways from chord (contact radii) median {_median(sideways)}"
+        f" max {max(sideways) if sideways else 0:.3g}; speed std/mean median {_median(cv)}"
+    )
+    lines.append(f"pearl spacing std/mean (runners with >= 3 pearls: {len(s.pearl_spacing_cv)}): "
+                 f"median {_median(s.pearl_spacing_cv)}")
+    lines.append(
+        f"water (g): in {s.water_in * 1e3:.4g}, on the surface {s.water_on * 1e3:.4g}, "
+        f"ran off {s.water_out * 1e3:.4g}, "
+        f"left as film {s.water_left * 1e3:.4g}"
+    )
+    if per_frame:
+        lines.append("frame  t(s)  live  >1cm/s  >5mm/s  merges  pearls  arrivals  overlaps")
+        for k in range(s.frames):
+            lines.append(f"{k + 1:5d} {k / s.fps:5.2f} {s.live[k]:5d} {s.running[k]:7d} {s.moving[k]:7d} "
+                         f"{s.merges[k]:7d} {s.pearls[k]:7d} {s.arrivals[k]:9d} {s.overlaps[k]:9d}")
+    return "\n".join(lines)
