@@ -1,0 +1,153 @@
+"""Heterogeneous pinning (model.md 4.13): a seeded field of advancing and receding contact angles per
+material, and the contact-line integral that turns it into a drop's retention and sideways force.
+
+Real surfaces carry defects, dust and residue, so theta_a and theta_r vary from place to place over
+about a drop's size (ElSherbini & Jacobi 2006 measure the spread; Kaneda 1996's wettability lattice
+is the graphics reading of it). The force of the contact line on a drop moving along e is Furmidge's,
+taken point by point: gamma * sum over the line of cos(theta(s)) n(s) ds (the solid pulls the line
+outward by gamma cos theta, n the outward normal in the plane), with theta = theta_a where
+the line advances (n . e > 0) and theta_r where it recedes. A uniform field gives back
+k gamma w (cos theta_r - cos theta_a) against e exactly; a varying one is averaged by a big drop's long
+line (relative spread ~ 1 / sqrt(perimeter / correlation length)) and felt by a small drop, and its
+part across e pulls the drop sideways towards more wettable ground: stick-slip and meander, from the
+surface, not from noise on a velocity.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from scipy.ndimage import gaussian_filter
+
+from .fields import sample_scalar
+from .trail import FASTMATH
+
+# Per material: the standard deviation of theta_a and theta_r over the surface (degrees) and the
+# correlation length of that variation (metres). Clean glass varies little but over mm-sized spots
+# of dust and residue (a pane that has been rained on); paint a little more; brick and stone are
+# rough and porous, their angles vary strongly over grain-sized patches (a few mm).
+MATERIAL_PINNING: dict[str, dict[str, float]] = {
+    "glass": {"spread": 5.0, "length": 2.0e-3},
+    "paint": {"spread": 6.0, "length": 2.5e-3},
+    "stone": {"spread": 10.0, "length": 3.0e-3},
+}
+# The field is stored at this many texels per correlation length (bilinear lookup resolves it).
+TEXELS_PER_LENGTH = 4.0
+MAX_TEXELS = 2048
+# Contact-line samples: at most half a correlation length apart, between these bounds (even, so the
+# samples mirror front to rear and a uniform field has no sideways part).
+MIN_SAMPLES = 8
+MAX_SAMPLES = 64
+MIN_GAP_DEG = 1.0  # theta_r stays at least this far below theta_a
+
+
+@dataclass(frozen=True)
+class PinningField:
+    """cos(theta_a) and cos(theta_r) maps, float64 (rows, cols), the maps' row convention (row 0 = v = 1)."""
+
+    cos_a: np.ndarray
+    cos_r: np.ndarray
+    length: float  # correlation length, metres
+
+
+def unit_gaussian_field(shape: tuple[int, int], sigma_texels: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+    """A stationary Gaussian random field of zero mean and unit variance (in expectation, not forced
+    on the sample): white noise smoothed by a Gaussian of `sigma_texels` (rows, cols) standard
+    deviations, periodic edges, divided by the smoothing's exact variance reduction (the squared
+    norm of the discrete kernel). Its autocorrelation is exp(-r^2 / (4 sigma^2))."""
+    z = rng.standard_normal(shape)
+    sy, sx = sigma_texels
+    z = gaussian_filter(z, sigma=(sy, sx), mode="wrap")
+    impulse = np.zeros(shape)
+    impulse[0, 0] = 1.0
+    kernel = gaussian_filter(impulse, sigma=(sy, sx), mode="wrap")
+    return z / math.sqrt(float(np.sum(kernel**2)))
+
+
+def field_shape(size: tuple[float, float], length: float) -> tuple[int, int]:
+    """(rows, cols) of a field resolving `length` with TEXELS_PER_LENGTH texels, at most MAX_TEXELS a side."""
+    width, height = size
+    cols = int(min(MAX_TEXELS, max(8, math.ceil(TEXELS_PER_LENGTH * width / length))))
+    rows = int(min(MAX_TEXELS, max(8, math.ceil(TEXELS_PER_LENGTH * height / length))))
+    return rows, cols
+
+
+def pinning_field(
+    size: tuple[float, float], theta_a: float, theta_r: float, spread: float, length: float, seed: int
+) -> PinningField:
+    """The seeded contact-angle field of a `size` (metres) surface: theta_a + spread * xi_a and
+    theta_r + spread * xi_r (degrees), xi_a, xi_r independent unit Gaussian fields whose
+    autocorrelation falls to 1/e at `length` metres (sigma = length / 2); theta_r is kept at least
+    MIN_GAP_DEG below theta_a and both within (0, 180). spread = 0 gives the uniform angles."""
+    if not (spread >= 0.0 and length > 0.0):
+        raise ValueError(f"pinning spread must be >= 0 and length > 0, got {spread!r}, {length!r}")
+    rows, cols = field_shape(size, length)
+    rng = np.random.default_rng([seed, 4_13])
+    sigma = (0.5 * length * rows / size[1], 0.5 * length * cols / size[0])
+    xi_a = unit_gaussian_field((rows, cols), sigma, rng)
+    xi_r = unit_gaussian_field((rows, cols), sigma, rng)
+    ta = np.clip(theta_a + spread * xi_a, MIN_GAP_DEG + 0.5, 179.5)
+    tr = np.clip(np.minimum(theta_r + spread * xi_r, ta - MIN_GAP_DEG), 0.5, 179.0)
+    return PinningField(np.cos(np.radians(ta)), np.cos(np.radians(tr)), length)
+
+
+def line_samples(a: float, length: float) -> int:
+    """Contact-line samples for contact radius a: spaced at most length / 2, even, within bounds."""
+    k = int(math.ceil(2.0 * math.pi * a / (0.5 * length)))
+    k += k % 2
+    return min(MAX_SAMPLES, max(MIN_SAMPLES, k))
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def contact_line_force(
+    cos_a: np.ndarray, cos_r: np.ndarray, px: float, py: float, a: float, ex: float, ey: float,
+    width: float, height: float, samples: int,
+) -> tuple[float, float]:
+    """(H, S): the contact line's Furmidge integral for a drop at (px, py) metres, contact radius a,
+    about to move (or moving) along the unit vector (ex, ey).
+
+    `samples` points at angles (j + 1/2) 2 pi / samples from e round the circle; front points
+    (c = n . e > 0) read theta_a, rear points theta_r. With the front weights' sum C:
+        H = -(sum_j cos(theta_j) c_j) / C     (the effective cos theta_r - cos theta_a, retention)
+        S = (sum_j cos(theta_j) s_j) / C      (s_j = n . e_perp, e_perp = e turned +90 deg)
+    Retention = k gamma w H against e, sideways force = k gamma w S along e_perp (towards the more
+    wettable side, larger cos theta): for uniform angles H = cos theta_r - cos theta_a and S = 0, the
+    closed form of 4.3."""
+    px_e = -ey
+    py_e = ex
+    num_h = 0.0
+    num_s = 0.0
+    front = 0.0
+    for j in range(samples):
+        phi = (j + 0.5) * 2.0 * math.pi / samples
+        c = math.cos(phi)
+        s = math.sin(phi)
+        nx = c * ex + s * px_e
+        ny = c * ey + s * py_e
+        u = (px + a * nx) / width
+        v = (py + a * ny) / height
+        if c > 0.0:
+            ct = sample_scalar(cos_a, u, v)
+            front += c
+        else:
+            ct = sample_scalar(cos_r, u, v)
+        num_h += ct * c
+        num_s += ct * s
+    return -num_h / front, num_s / front
+
+
+def line_average(field: np.ndarray, size: tuple[float, float], x: np.ndarray, y: np.ndarray, a: float,
+                 samples: int) -> np.ndarray:
+    """The plain mean of `field` over circles of radius a centred at (x, y) (metres): what a contact
+    line averages. For tests and diagnostics (the kernel uses contact_line_force)."""
+    out = np.empty(len(x))
+    for i in range(len(x)):
+        total = 0.0
+        for j in range(samples):
+            phi = (j + 0.5) * 2.0 * math.pi / samples
+            total += sample_scalar(field, (x[i] + a * math.cos(phi)) / size[0], (y[i] + a * math.sin(phi)) / size[1])
+        out[i] = total / samples
+    return out
