@@ -53,7 +53,9 @@ class PinningField:
     length: float  # correlation length, metres
 
 
-def unit_gaussian_field(shape: tuple[int, int], sigma_texels: tuple[float, float], rng: np.random.Generator) -> np.ndarray:
+def unit_gaussian_field(
+    shape: tuple[int, int], sigma_texels: tuple[float, float], rng: np.random.Generator
+) -> np.ndarray:
     """A stationary Gaussian random field of zero mean and unit variance (in expectation, not forced
     on the sample): white noise smoothed by a Gaussian of `sigma_texels` (rows, cols) standard
     deviations, periodic edges, divided by the smoothing's exact variance reduction (the squared
