@@ -293,6 +293,12 @@ class TrailSection(_Section):
     """Fraction by which a fully wet surface darkens its base colour."""
     wet_coat: UnitInterval = 1.0
     """Strength of the clear water-film coat where fully wet (follows W as it dries; 0 = no coat)."""
+    wet_model: Literal["film", "porous"] = "film"
+    """How wetness changes the base colour: `film` (paint, glass: darkened by wet_darkening, the coat adds
+    gloss) or `porous` (brick, stone: water in the pores and the film over them, Lekner & Dorf 1988 and
+    Jensen et al. 1999: darker and more saturated; wet_darkening is not used)."""
+    pore_scattering: float = Field(0.5, gt=0, le=1)
+    """porous: the grains' scattering with water in the pores over dry (water lowers the index contrast)."""
     drying_time: float | None = Field(None, gt=0, le=1e6)
     """Time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11); none = permanent."""
 

@@ -165,10 +165,10 @@ def shot_stats(root: str | Path) -> ShotStats:
             seen.add(i)
             if f == 1:
                 water_in += float(t["mass"][r])
-            elif parent[r] >= 0:
+            elif parent[r] >= 0 and alive[r]:
                 pearls[k] += 1
                 pearl_birth.setdefault(int(parent[r]), []).append((f, i, xy[r]))
-            else:
+            else:  # rain: landed alive, or landed on a drop and merged in the substep it landed
                 arrivals[k] += 1
                 water_in += float(t["mass"][r])
         for r in np.flatnonzero(alive):

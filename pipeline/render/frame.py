@@ -3,7 +3,8 @@
 Droplet spheres (radius R = a / sin(theta), centre R cos(theta) below the surface), the caps'
 shape state (contact radius, footprint centre, elongation, heading) and the
 trail-driven surface maps: roughness = lerp(dry, wet, W) (dry from the surface's roughness map
-when it has one), base colour darkened where wet, and the water film: a clear coat of strength
+when it has one), base colour darkened where wet (on porous ground darker and more saturated,
+`porous_wet_albedo`), and the water film: a clear coat of strength
 wet_coat * W over the dry material, thinning as the trail dries.
 """
 
@@ -42,6 +43,8 @@ class FrameData:
     """Footprint length along the heading over its width (n,), >= 1; 1 = round."""
     heading: np.ndarray | None = None
     """Unit footprint axis (n, 3), world, tangent to the surface."""
+    spec_tint: np.ndarray | None = None
+    """porous ground: the base specular's tint by the base colour, W (rows, cols); None elsewhere."""
 
 
 def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -95,7 +98,16 @@ def frame_data(
     rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
     coat = (shot.trail.wet_coat * np.clip(wetness, 0.0, 1.0)).astype(np.float32)
     wet_on_albedo = resample_to(np.clip(wetness, 0, 1).astype(np.float32), surface.albedo.shape[:2])
-    base = surface.albedo * (1.0 - shot.trail.wet_darkening * wet_on_albedo)[..., None]
+    if shot.trail.wet_model == "porous":
+        albedo = np.asarray(surface.albedo, np.float32)
+        wet_colour = porous_wet_albedo(albedo, shot.trail.pore_scattering)
+        base = albedo + (wet_colour - albedo) * wet_on_albedo[..., None]
+        # Under water the grains' own (white) reflection is index-matched away; what the base lobe
+        # still sends back is light from inside, coloured like the ground: tint it where wet.
+        spec_tint = np.clip(wetness, 0.0, 1.0).astype(np.float32)
+    else:
+        base = surface.albedo * (1.0 - shot.trail.wet_darkening * wet_on_albedo)[..., None]
+        spec_tint = None
     return FrameData(
         centres=centres,
         radii=sphere_radius(a, theta),
@@ -106,6 +118,7 @@ def frame_data(
         feet=position,
         elongation=elongation,
         heading=heading,
+        spec_tint=spec_tint,
     )
 
 
@@ -114,3 +127,31 @@ def roughness_map(wetness: np.ndarray, dry_roughness: float | np.ndarray, wet_ro
     number or a map of the wetness's shape."""
     w = np.clip(wetness, 0.0, 1.0).astype(np.float32)
     return (dry_roughness + (wet_roughness - dry_roughness) * w).astype(np.float32)
+
+
+# Water's hemispherical (diffuse) reflectance from outside, and from inside by Lekner & Dorf's
+# r_i = 1 - (1 - r_e) / n^2 for n = 1.333: most light scattered up from under a film beyond the
+# critical angle (48.6 deg) is totally reflected back down onto the ground.
+WATER_DIFFUSE_REFLECTANCE = 0.066
+WATER_INTERNAL_REFLECTANCE = 1.0 - (1.0 - WATER_DIFFUSE_REFLECTANCE) / 1.333**2
+
+
+def porous_wet_albedo(albedo: np.ndarray, pore_scattering: float) -> np.ndarray:
+    """The base colour of fully wet porous ground (brick, stone, soil), per channel, float32.
+
+    Two causes, both darkening dark channels more than bright ones, so wet ground is darker and
+    more saturated (Jensen, Legakis & Dorsey 1999): (1) water in the pores lowers the grains' index
+    contrast, so they scatter less: the dry albedo is inverted to a single-scattering albedo of a
+    semi-infinite isotropic medium, a = (1 - s) / (1 + s), s = sqrt(1 - omega), its scattering scaled
+    by `pore_scattering` at the same absorption, and turned back; (2) the film over the ground traps
+    light by total internal reflection (Lekner & Dorf 1988): a (1 - r_i) / (1 - a r_i). The film's
+    own outer reflection is the clear coat's (the sheen), not part of this colour."""
+    a = np.clip(np.asarray(albedo, np.float64), 0.0, 0.999)
+    s = (1.0 - a) / (1.0 + a)
+    omega = 1.0 - s * s
+    absorb_over_scatter = (1.0 - omega) / np.maximum(omega, 1e-12)
+    omega_wet = 1.0 / (1.0 + absorb_over_scatter / pore_scattering)
+    s_wet = np.sqrt(1.0 - omega_wet)
+    a_pores = (1.0 - s_wet) / (1.0 + s_wet)
+    r = WATER_INTERNAL_REFLECTANCE
+    return (a_pores * (1.0 - r) / (1.0 - a_pores * r)).astype(np.float32)

@@ -408,6 +408,8 @@ def scene_dict(
                         if shot.trail.wet_coat > 0 and first.coat is not None
                         else {}
                     ),
+                    # Porous ground (frame.porous_wet_albedo): the wet base lobe reflects coloured.
+                    **({"spec_tint": _bitmap(first.spec_tint, raw=True)} if first.spec_tint is not None else {}),
                 },
             },
         },

@@ -31,6 +31,7 @@ from .scene import (
 ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
 BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
 COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; only when trail.wet_coat > 0
+TINT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.spec_tint.data"  # porous ground only (trail.wet_model)
 
 
 class FrameUpdater:
@@ -49,7 +50,8 @@ class FrameUpdater:
         self.coat = shot.trail.wet_coat > 0
         coat = (COAT_KEY,) if self.coat else ()
         # A pane (thin glass) has no roughness, base colour or coat: those keys are skipped there.
-        surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat)
+        tint = (TINT_KEY,) if shot.trail.wet_model == "porous" else ()
+        surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *tint)
         self.surface_keys = {k for k in surface_keys if k in self.params}
         required = surface_keys if shot.surface.material == "opaque" else ()
         for key in (*required, *((drops,) if pool_size else ())):
@@ -88,4 +90,6 @@ class FrameUpdater:
             p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
         if COAT_KEY in self.surface_keys and frame.coat is not None:
             p[COAT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.coat))
+        if TINT_KEY in self.surface_keys and frame.spec_tint is not None:
+            p[TINT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.spec_tint))
         p.update()

@@ -1,0 +1,54 @@
+"""Wet porous ground (issue 14): darker and at least as saturated as dry, from water in the pores and
+total internal reflection in the film (Lekner & Dorf 1988; Jensen et al. 1999); film ground keeps
+its plain darkening."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pipeline.config import parse_shot
+from pipeline.io.simframes import SurfaceMaps
+from pipeline.render.frame import frame_data, porous_wet_albedo
+
+
+def _saturation(rgb: np.ndarray) -> np.ndarray:
+    return (rgb.max(-1) - rgb.min(-1)) / rgb.max(-1)
+
+
+def test_porous_wet_albedo_is_darker_more_saturated_and_keeps_the_hue_order():
+    rng = np.random.default_rng(1)
+    albedo = rng.uniform(0.02, 0.9, (500, 3))
+    wet = porous_wet_albedo(albedo, 0.7).astype(np.float64)
+    assert np.all(wet < albedo)
+    assert np.all(_saturation(wet) >= _saturation(albedo) - 1e-6)
+    assert np.array_equal(np.argsort(wet, axis=-1), np.argsort(albedo, axis=-1))
+    grey = np.full((1, 3), 0.4)
+    assert np.ptp(porous_wet_albedo(grey, 0.7)) == 0.0  # a grey stays grey
+    # Less scattering in the pores, darker still; with none lost (1) only the film's trapping remains:
+    # a (1 - r_i) / (1 - a r_i) for r_i = 1 - (1 - 0.066) / 1.333^2.
+    assert np.all(porous_wet_albedo(albedo, 0.4) < wet)
+    r_i = 1 - (1 - 0.066) / 1.333**2
+    np.testing.assert_allclose(porous_wet_albedo(albedo, 1.0), albedo * (1 - r_i) / (1 - albedo * r_i), rtol=1e-5)
+
+
+def _frame(wet_model: str):
+    shot = parse_shot({
+        "shot": {"name": "unit", "frames": 2}, "surface": {"texture": "flat", "size": [0.1, 0.1]},
+        "trail": {"resolution": 8, "wet_model": wet_model, "wet_darkening": 0.3},
+    })
+    albedo = np.tile(np.array([0.5, 0.2, 0.1], np.float32), (8, 8, 1))
+    maps = SurfaceMaps(albedo=albedo, normal_map=np.full((8, 8, 3), 0.5, np.float32))
+    wet = np.zeros((8, 8), np.float32)
+    wet[:, 4:] = 1.0
+    table = {"alive": np.zeros(0, bool), "radius": np.zeros(0), "position": np.zeros((0, 3))}
+    return frame_data(shot, maps, table, wet), albedo
+
+
+def test_porous_frames_darken_wet_texels_only_and_tint_their_specular():
+    data, albedo = _frame("porous")
+    np.testing.assert_array_equal(data.base_color[:, :4], albedo[:, :4])
+    np.testing.assert_allclose(data.base_color[:, 4:], porous_wet_albedo(albedo[:, 4:], 0.5), rtol=1e-6)
+    assert data.spec_tint is not None and np.all(data.spec_tint[:, 4:] == 1) and np.all(data.spec_tint[:, :4] == 0)
+    film, _ = _frame("film")
+    np.testing.assert_allclose(film.base_color[:, 4:], 0.7 * albedo[:, 4:], rtol=1e-6)  # 1 - wet_darkening
+    assert film.spec_tint is None
