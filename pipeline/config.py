@@ -162,10 +162,17 @@ class DropletsSection(_Section):
 # the friction coefficient beta of F = F0 + beta w eta U (Li et al. 2023: 20-200) and the film
 # a sliding drop leaves behind (metres). Glass is smooth and wets well; paint is hydrophobic and
 # smooth; stone is rough: strong pinning, high friction, a thick film soaked up.
+# pinning_spread (degrees) and pinning_length (metres): the heterogeneous pinning field (model.md 4.13).
+# Clean glass varies little but over mm-sized spots of dust and residue (a pane rained on before);
+# paint a little more; brick and stone are rough and porous, their angles vary strongly over
+# grain-sized patches (a few mm).
 MATERIALS: dict[str, dict[str, float]] = {
-    "glass": {"theta_a": 40.0, "theta_r": 20.0, "friction_beta": 40.0, "film_thickness": 1e-6},
-    "paint": {"theta_a": 85.0, "theta_r": 60.0, "friction_beta": 80.0, "film_thickness": 2e-6},
-    "stone": {"theta_a": 95.0, "theta_r": 45.0, "friction_beta": 150.0, "film_thickness": 6e-6},
+    "glass": {"theta_a": 40.0, "theta_r": 20.0, "friction_beta": 40.0, "film_thickness": 1e-6,
+              "pinning_spread": 5.0, "pinning_length": 2.0e-3},
+    "paint": {"theta_a": 85.0, "theta_r": 60.0, "friction_beta": 80.0, "film_thickness": 2e-6,
+              "pinning_spread": 6.0, "pinning_length": 2.5e-3},
+    "stone": {"theta_a": 95.0, "theta_r": 45.0, "friction_beta": 150.0, "film_thickness": 6e-6,
+              "pinning_spread": 10.0, "pinning_length": 3.0e-3},
 }
 Angle = Annotated[float, Field(gt=0, lt=180)]
 
@@ -203,6 +210,13 @@ class PhysicsSection(_Section):
     """physical: kinetic friction coefficient beta of F = F0 + beta w eta U (default: the material's)."""
     pinning: bool = True
     """physical: static retention F0 = k gamma w (cos theta_r - cos theta_a) holds drops below it (4.3)."""
+    pinning_field: bool = True
+    """physical: heterogeneous pinning (4.13): theta_a and theta_r vary over the surface (a seeded field
+    per material) and a drop's retention is the Furmidge integral over its contact line; off = uniform."""
+    pinning_spread: float | None = Field(None, ge=0, le=30)
+    """physical: standard deviation of theta_a and theta_r over the surface, degrees (default: the material's)."""
+    pinning_length: float | None = Field(None, gt=0, le=0.1)
+    """physical: correlation length of that variation, metres (default: the material's, about a drop)."""
     retention_k: float = Field(math.pi / 2, gt=0, le=10)
     """physical: the factor k of the retention force (pi/2 for a circular contact line)."""
     wetting: bool = True
@@ -260,9 +274,12 @@ class PhysicsSection(_Section):
         )
 
     def resolved(self, key: str) -> float:
-        """A material-defaulted key (friction_beta, film_thickness): given or the material's."""
+        """A material-defaulted key (friction_beta, film_thickness, pinning_spread, pinning_length):
+        given or the material's."""
         value = getattr(self, key)
-        return value if value is not None else MATERIALS[self.material][key]
+        if value is not None:
+            return value
+        return MATERIALS[self.material][key]
 
 
 class RainSection(_Section):

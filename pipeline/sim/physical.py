@@ -23,6 +23,7 @@ import numba
 import numpy as np
 
 from .fields import footprint_bumpiness, sample_scalar
+from .pinning import MAX_SAMPLES, MIN_SAMPLES, contact_line_force
 from .sampling import sample_normal
 from .trail import FASTMATH
 
@@ -33,8 +34,14 @@ from .trail import FASTMATH
     P_FILM, P_CA_PEARL, P_PEARL_FRACTION, P_PEARL_SPACING, P_ATTRACT, P_CHANNEL, P_WX, P_WY,
     P_GUST, P_GUST_OMEGA, P_GUST_PHASE, P_DRAG, P_HCAP, P_MASS_PER_A3, P_EMAX, P_A_MIN,
     P_PINNING, P_WETTING, P_PEARLS, P_FOOTPRINT, P_AFFINITY_BUMP,
-) = range(32)
-N_PARAMS = 32
+    P_HETERO, P_RETENTION_K, P_PIN_LENGTH, P_COSR_MEAN, P_COSR_SD,
+) = range(37)
+N_PARAMS = 37
+# Heterogeneous pearling (4.14): a cornered tail pinches off where its receding line crosses a defect
+# that pins it this many standard deviations beyond the mean (cos theta_r above), and not again within
+# its own contact radius; the pearl's size scales with the defect's strength within these bounds.
+PEARL_DEFECT = 1.0
+PEARL_SIZE_BOUNDS = (0.5, 2.0)
 AIR_DENSITY = 1.2  # kg / m^3
 # Rim samples for the trail attraction (a contact line split into this many arcs).
 RIM_SAMPLES = 8
@@ -152,14 +159,15 @@ def _advance(px, py, ux, uy, m, a, dt, normals, p, wind2, wind_x, wind_y, extra_
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def physical_step(
     x, y, vx, vy, mass, radius, alive, hx, hy, elongation, pearl_run, stamp_x, stamp_y,
-    segments, segment_count, pearls, pearl_count, film, normals, wetness, affinity, p, t,
+    segments, segment_count, pearls, pearl_count, film, normals, wetness, affinity, cos_a, cos_r, p, t,
 ) -> None:
     """One substep of every live drop, in place (see the module header for the equations).
 
     segments (n, capacity, 5) and segment_count (n,): trail capsules as in `dynamics.advance_frame`;
     pearls (n, capacity, 3) rows (x, y, mass) and pearl_count (n,): pearls shed this frame;
     film (n,): mass each drop left behind this frame (kg); wetness, affinity: (rows, cols) maps;
-    p: the parameter vector (P_*); t: the time at the start of the substep, seconds.
+    cos_a, cos_r: the pinning field (4.13, used when P_HETERO); p: the parameter vector (P_*);
+    t: the time at the start of the substep, seconds.
     """
     n = x.shape[0]
     width = p[P_WIDTH]
@@ -188,12 +196,20 @@ def physical_step(
         v = py / height
         w = 2.0 * a  # contact width
         retention = 0.0
+        factor = 1.0
         if p[P_PINNING] > 0.0:
             factor = sample_scalar(affinity, u, v)
             if p[P_FOOTPRINT] > 0.0 and p[P_AFFINITY_BUMP] > 0.0:
                 bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p[P_FOOTPRINT]))
                 factor *= 1.0 + p[P_AFFINITY_BUMP] * bump
             retention = p[P_RETENTION] * gamma * w * factor
+        hetero = p[P_PINNING] > 0.0 and p[P_HETERO] > 0.0
+        samples = MIN_SAMPLES
+        if hetero:  # contact-line samples at most half a correlation length apart (pinning.line_samples)
+            samples = int(math.ceil(2.0 * math.pi * a / (0.5 * p[P_PIN_LENGTH])))
+            samples = min(MAX_SAMPLES, max(MIN_SAMPLES, samples + samples % 2))
+        g_in_plane = math.sqrt(p[P_GX] ** 2 + p[P_GY] ** 2)
+        tail_z = 0.0
         # The bump map's force varies texel by texel: a substep is cut into pieces that each move
         # the drop at most one bump texel, so the result converges with the map, not with dt
         # (at 10 substeps a fast drop crosses several texels per substep).
@@ -216,7 +232,28 @@ def physical_step(
             if p[P_ATTRACT] > 0.0:
                 pull_x, pull_y = _attraction(wetness, qx, qy, tx, ty, a, p)
             held = retention
-            if retention > 0.0 and p[P_WET_RETENTION] > 0.0:
+            if hetero:
+                # Furmidge over the contact line (4.13): moving, along the velocity; at rest, along
+                # the fall line (where it would go). Moving, the line's sideways pull steers it.
+                if moving > 0.0:
+                    ex = tx / moving
+                    ey = ty / moving
+                elif g_in_plane > 0.0:
+                    ex = p[P_GX] / g_in_plane
+                    ey = p[P_GY] / g_in_plane
+                else:
+                    ex = heading_x
+                    ey = heading_y
+                eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
+                scale = p[P_RETENTION_K] * gamma * w * factor
+                held = scale * max(eff, 0.0)
+                if moving > 0.0:
+                    pull_x -= scale * side * ey
+                    pull_y += scale * side * ex
+                    # The tail's receding line: how strongly the ground right behind it pins (4.14).
+                    cr = sample_scalar(cos_r, (qx - a * ex) / width, (qy - a * ey) / height)
+                    tail_z = max(tail_z, (cr - p[P_COSR_MEAN]) / p[P_COSR_SD])
+            if held > 0.0 and p[P_WET_RETENTION] > 0.0:
                 held *= 1.0 - p[P_WET_RETENTION] * _wet_ahead(wetness, qx, qy, heading_x, heading_y, a + 1.5 * texel, p)
             qx, qy, tx, ty = _advance(
                 qx, qy, tx, ty, m, a, h, normals, p, wind2, wind_x, wind_y, pull_x, pull_y, held
@@ -240,8 +277,14 @@ def physical_step(
         # Pearls from the tail above the critical capillary number (4.6).
         if p[P_PEARLS] > 0.0 and capillary > p[P_CA_PEARL]:
             pearl_run[i] += step
-            if pearl_run[i] >= p[P_PEARL_SPACING] * a and pearl_count[i] < pearl_capacity:
-                shed = p[P_PEARL_FRACTION] * m
+            if hetero:  # pinch-off where the cornered tail crosses a defect, at most once per radius
+                pinch = tail_z >= PEARL_DEFECT and pearl_run[i] >= a
+                size = min(PEARL_SIZE_BOUNDS[1], max(PEARL_SIZE_BOUNDS[0], tail_z / PEARL_DEFECT))
+            else:
+                pinch = pearl_run[i] >= p[P_PEARL_SPACING] * a
+                size = 1.0
+            if pinch and pearl_count[i] < pearl_capacity:
+                shed = p[P_PEARL_FRACTION] * size * m
                 k = pearl_count[i]
                 # Left just behind the tail, clear of the drop's contact line (so it does not
                 # merge straight back): centre distance a + its own radius, and a hair more.
@@ -337,6 +380,15 @@ class PhysicalSimulation:
             by = rng.uniform(0.0, self.height, shot.rain.beads)
             radius = rng.uniform(lo, hi, shot.rain.beads)
             self._add(bx, by, droplet_mass(radius, self._theta), np.full(len(bx), -1, np.int64))
+        if phys.merging:  # beads scattered onto each other or onto a drop are one drop from the start
+            from .merging import merge_overlapping
+
+            s = self.state
+            merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, self.parent, self._theta, 1000.0)
+            keep = s.alive.copy()
+            self.state = s.select(keep)
+            self.parent, self.elongation = np.full(int(keep.sum()), -1, np.int64), self.elongation[keep]
+            self.hx, self.hy, self.pearl_run = self.hx[keep], self.hy[keep], self.pearl_run[keep]
         s = self.state
         n = len(s.id)
         self.water_in = float(np.sum(s.mass))
@@ -374,6 +426,22 @@ class PhysicalSimulation:
         params[P_PEARLS] = float(phys.pearls)
         params[P_FOOTPRINT] = float(phys.footprint_samples)
         params[P_AFFINITY_BUMP] = phys.affinity_bump if phys.footprint_samples else 0.0
+        spread = phys.resolved("pinning_spread")
+        hetero = phys.pinning and phys.pinning_field and spread > 0.0
+        params[P_HETERO] = float(hetero)
+        params[P_RETENTION_K] = phys.retention_k
+        params[P_PIN_LENGTH] = phys.resolved("pinning_length")
+        if hetero:
+            from .pinning import pinning_field
+
+            field = pinning_field((self.width, self.height), theta_a, theta_r, spread, params[P_PIN_LENGTH],
+                                  shot.shot.seed)
+            self._cos_a, self._cos_r = field.cos_a, field.cos_r
+            params[P_COSR_MEAN] = float(np.mean(field.cos_r))
+            params[P_COSR_SD] = max(float(np.std(field.cos_r)), 1e-12)
+        else:
+            self._cos_a = self._cos_r = np.zeros((1, 1))
+            params[P_COSR_SD] = 1.0
         self.params = params
         self.affinity = self._affinity_field(surface)
         spots = np.stack([s.x, s.y, s.x, s.y, s.radius], axis=-1)[:, None, :]
@@ -410,9 +478,25 @@ class PhysicalSimulation:
         from .merging import merge_overlapping
         from .trail import SEGMENT_FIELDS
 
-        shot, s, p = self.shot, self.state, self.params
-        n = len(s.id)
+        shot, p = self.shot, self.params
         substeps = shot.shot.substeps
+        # Rain (4.9): each drop lands at its own time in the frame, on the substep grid; until then it
+        # is not on the surface (not alive), and it merges in the substep it lands.
+        landing = np.zeros(0, np.int64)
+        rain_rows = np.zeros(0, np.int64)
+        rx = ry = ra = np.zeros(0)
+        if shot.rain.rate > 0:
+            rx, ry, ra, rt = rain_arrivals(self._rain_rng, shot.rain.rate, self.width, self.height,
+                                           1.0 / shot.shot.fps, shot.rain.radius)
+            mass = droplet_mass(ra, self._theta)
+            self.water_in += float(np.sum(mass))
+            start = len(self.state.id)
+            self._add(rx, ry, mass, np.full(len(rx), -1, np.int64))
+            rain_rows = np.arange(start, start + len(rx))
+            landing = np.minimum((rt / shot.dt).astype(np.int64), substeps - 1)
+            self.state.alive[rain_rows] = False
+        s = self.state
+        n = len(s.id)
         segments = np.empty((n, substeps + 2, SEGMENT_FIELDS))
         segment_count = np.zeros(n, np.int64)
         pearls = np.empty((n, substeps, 3))
@@ -420,10 +504,11 @@ class PhysicalSimulation:
         film = np.zeros(n)
         parent_before = self.parent.copy()
         for k in range(substeps):
+            s.alive[rain_rows[landing == k]] = True
             physical_step(
                 s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, self.hx, self.hy, self.elongation,
                 self.pearl_run, s.stamp_x, s.stamp_y, segments, segment_count, pearls, pearl_count, film,
-                self._normals, self.wetness, self.affinity, p, self.time + k * shot.dt,
+                self._normals, self.wetness, self.affinity, self._cos_a, self._cos_r, p, self.time + k * shot.dt,
             )
             if shot.physics.merging:
                 merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, self.parent,
@@ -442,21 +527,41 @@ class PhysicalSimulation:
         self.state = s.select(keep)
         self.parent, self.elongation = self.parent[keep], self.elongation[keep]
         self.hx, self.hy, self.pearl_run = self.hx[keep], self.hy[keep], self.pearl_run[keep]
-        # Pearls (from the drops' tails) and rain join as new drops, at rest, with new ids.
+        if len(rx):  # where the rain landed is wet
+            spots = np.stack([rx, ry, rx, ry, ra], axis=-1)[:, None, :]
+            self._stamp(spots, np.ones(len(rx), dtype=np.int64))
+        # Pearls (from the drops' tails) join as new drops, at rest, with new ids; one left on another
+        # drop merges into it at once (no written frame holds overlapping drops).
         owners = np.repeat(np.arange(n), pearl_count)
         rows = np.concatenate([pearls[i, : pearl_count[i]] for i in range(n)]) if len(owners) else np.empty((0, 3))
         if len(rows):
+            first_pearl = len(self.state.id)
             self._add(rows[:, 0], rows[:, 1], rows[:, 2], s.id[owners])
-        if shot.rain.rate > 0:
-            rx, ry, ra, _ = rain_arrivals(self._rain_rng, shot.rain.rate, self.width, self.height,
-                                          1.0 / shot.shot.fps, shot.rain.radius)
-            mass = droplet_mass(ra, self._theta)
-            self.water_in += float(np.sum(mass))
-            self._add(rx, ry, mass, np.full(len(rx), -1, np.int64))
-            spots = np.stack([rx, ry, rx, ry, ra], axis=-1)[:, None, :]
-            self._stamp(spots, np.ones(len(rx), dtype=np.int64))
+            if shot.physics.merging:
+                self._merge_new(first_pearl)
         self.frame += 1
         return n * substeps
+
+    def _merge_new(self, first_new: int) -> None:
+        """Merge overlaps after rows from `first_new` on joined; an absorbed new row (a pearl left on a
+        drop) leaves no trace, any other absorbed drop is retired in this frame's table."""
+        from .merging import merge_overlapping
+
+        s = self.state
+        before = s.alive.copy()
+        merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, self.parent, self._theta, 1000.0)
+        absorbed = before & ~s.alive
+        if not absorbed.any():
+            return
+        old = absorbed.copy()
+        old[first_new:] = False
+        extra = self._rows(old)
+        self._retired = extra if self._retired is None else {k: np.concatenate([self._retired[k], extra[k]])
+                                                             for k in extra}
+        keep = ~absorbed
+        self.state = s.select(keep)
+        self.parent, self.elongation = self.parent[keep], self.elongation[keep]
+        self.hx, self.hy, self.pearl_run = self.hx[keep], self.hy[keep], self.pearl_run[keep]
 
     def _add(self, x, y, mass, parent) -> None:
         """New drops at rest (pearls, rain), with the next ids."""

@@ -25,15 +25,7 @@ from scipy.ndimage import gaussian_filter
 from .fields import sample_scalar
 from .trail import FASTMATH
 
-# Per material: the standard deviation of theta_a and theta_r over the surface (degrees) and the
-# correlation length of that variation (metres). Clean glass varies little but over mm-sized spots
-# of dust and residue (a pane that has been rained on); paint a little more; brick and stone are
-# rough and porous, their angles vary strongly over grain-sized patches (a few mm).
-MATERIAL_PINNING: dict[str, dict[str, float]] = {
-    "glass": {"spread": 5.0, "length": 2.0e-3},
-    "paint": {"spread": 6.0, "length": 2.5e-3},
-    "stone": {"spread": 10.0, "length": 3.0e-3},
-}
+# Per-material defaults of the spread and correlation length: config.MATERIALS.
 # The field is stored at this many texels per correlation length (bilinear lookup resolves it).
 TEXELS_PER_LENGTH = 4.0
 MAX_TEXELS = 2048

@@ -15,7 +15,8 @@ from pipeline.sim.surface import build_surface
 
 G = 9.81
 # Every mechanism off but the one a test is about.
-QUIET = {"model": "physical", "wetting": False, "pearls": False, "merging": False, "trail_attraction": 0.0}
+QUIET = {"model": "physical", "wetting": False, "pearls": False, "merging": False, "trail_attraction": 0.0,
+         "pinning_field": False}  # the heterogeneous field off: the closed forms hold exactly
 
 
 def shot_of(physics=None, droplets=None, surface=None, shot=None, rain=None, trail=None) -> Shot:
@@ -218,8 +219,13 @@ def test_merging_in_the_simulation_conserves_mass_and_momentum_and_keeps_ids():
         shot={"frames": 2, "substeps": 1},
     )
     sim = PhysicalSimulation(shot, build_surface(shot.surface))
-    before_mass = sim.drop_mass()
+    # Drops placed onto each other merge before frame 1 is written; scatter the survivors again
+    # so that they overlap during the step.
     s = sim.state
+    rng = np.random.default_rng(2)
+    s.x[:] = s.stamp_x[:] = rng.uniform(0.3, 0.7, len(s.x))
+    s.y[:] = s.stamp_y[:] = rng.uniform(0.6, 0.9, len(s.y))
+    before_mass = sim.drop_mass()
     sim.step_frame()
     table = sim.frame_arrays()
     merged = ~table["alive"] & (table["parent"] >= 0)

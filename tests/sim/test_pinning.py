@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from pipeline.config import MATERIALS
 from pipeline.sim.pinning import (
-    MATERIAL_PINNING,
     contact_line_force,
     line_average,
     line_samples,
@@ -52,10 +52,10 @@ def test_pinning_field_angles_spread_and_correlation_in_metres():
     assert np.all(flat.cos_a == math.cos(math.radians(40.0))) and np.all(flat.cos_r == math.cos(math.radians(20.0)))
 
 
-@pytest.mark.parametrize("material", sorted(MATERIAL_PINNING))
+@pytest.mark.parametrize("material", sorted(MATERIALS))
 def test_every_material_has_a_drop_sized_correlation_length(material):
-    p = MATERIAL_PINNING[material]
-    assert 0.5e-3 <= p["length"] <= 5e-3 and 0.0 < p["spread"] <= 15.0
+    p = MATERIALS[material]
+    assert 0.5e-3 <= p["pinning_length"] <= 5e-3 and 0.0 < p["pinning_spread"] <= 15.0
 
 
 def test_uniform_angles_give_furmidge_exactly_and_no_sideways_pull():
