@@ -314,6 +314,9 @@ class TrailSection(_Section):
     """How wetness changes the base colour: `film` (paint, glass: darkened by wet_darkening, the coat adds
     gloss) or `porous` (brick, stone: water in the pores and the film over them, Lekner & Dorf 1988 and
     Jensen et al. 1999: darker and more saturated; wet_darkening is not used)."""
+    pane_film: float = Field(2e-5, ge=0, le=1e-3)
+    """pane: thickness, metres, of the water film where fully wet (its slopes bend the reflections at a
+    track's edges; wet glass reflects less: air|water|glass instead of air|glass); 0 = no film."""
     pore_scattering: float = Field(0.5, gt=0, le=1)
     """porous: the grains' scattering with water in the pores over dry (water lowers the index contrast)."""
     drying_time: float | None = Field(None, gt=0, le=1e6)

@@ -45,6 +45,10 @@ class FrameData:
     """Unit footprint axis (n, 3), world, tangent to the surface."""
     spec_tint: np.ndarray | None = None
     """porous ground: the base specular's tint by the base colour, W (rows, cols); None elsewhere."""
+    film: np.ndarray | None = None
+    """pane: where the glass is wet, W (rows, cols), the blend weight of the wet glass; None elsewhere."""
+    film_normals: np.ndarray | None = None
+    """pane: encoded tangent-space normals (rows, cols, 3) of the water film's surface (pane_film_normals)."""
 
 
 def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -119,7 +123,40 @@ def frame_data(
         elongation=elongation,
         heading=heading,
         spec_tint=spec_tint,
+        **_pane_film(shot, wetness),
     )
+
+
+def _pane_film(shot: Shot, wetness: np.ndarray) -> dict[str, np.ndarray]:
+    if shot.surface.material != "pane" or shot.trail.pane_film <= 0:
+        return {}
+    w = np.clip(wetness, 0.0, 1.0).astype(np.float32)
+    return {"film": w, "film_normals": pane_film_normals(w, shot.surface.size, shot.trail.pane_film)}
+
+
+def pane_film_normals(wetness: np.ndarray, size: tuple[float, float], thickness: float) -> np.ndarray:
+    """Encoded normals (n_ts + 1) / 2 of a water film of height thickness * W on a pane (model.md 2's
+    tangent frame: +x = +u, +y = +v, row 0 = v = 1): thinner at a track's edges, so there its surface
+    slopes and bends what the glass reflects."""
+    h = thickness * np.asarray(wetness, np.float64)
+    rows, cols = h.shape
+    dh_dy_rows, dh_dx = np.gradient(h, size[1] / rows, size[0] / cols)
+    dh_dy = -dh_dy_rows  # rows run down the surface (towards v = 0)
+    n = np.stack([-dh_dx, -dh_dy, np.ones_like(h)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return ((n + 1.0) / 2.0).astype(np.float32)
+
+
+def wet_pane_ior(glass_ior: float, water_ior: float = 1.333) -> float:
+    """The index of a thin dielectric slab whose reflectance equals that of wet glass (air|water|glass|air,
+    incoherent: R_aw + R_wg + R_ga, a thin film has no absorption) — its slab reflectance 2R / (1 + R)."""
+    def fresnel0(n1: float, n2: float) -> float:
+        return ((n2 - n1) / (n2 + n1)) ** 2
+
+    total = fresnel0(1.0, water_ior) + fresnel0(water_ior, glass_ior) + fresnel0(glass_ior, 1.0)
+    face = total / (2.0 - total)  # solve 2R / (1 + R) = total
+    root = face**0.5
+    return (1.0 + root) / (1.0 - root)
 
 
 def roughness_map(wetness: np.ndarray, dry_roughness: float | np.ndarray, wet_roughness: float) -> np.ndarray:

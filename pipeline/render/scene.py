@@ -32,7 +32,7 @@ from ..config import Shot
 from ..geometry import surface_frame
 from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
-from .frame import FrameData
+from .frame import FrameData, wet_pane_ior
 
 AIR_IOR = 1.000277
 DROP_PREFIX = "drop"
@@ -293,15 +293,25 @@ BACKGROUND_ID = "background"
 BACKGROUND_MARGIN = 1.25
 
 
-def _pane_bsdf(shot: Shot, surface: SurfaceMaps) -> dict[str, Any]:
+def _pane_bsdf(shot: Shot, surface: SurfaceMaps, first: FrameData | None = None) -> dict[str, Any]:
     """A thin glass sheet: Mitsuba's `thindielectric` (both faces, straight-through transmission,
     the multiply reflected Fresnel of a slab), under `normalmap` when the surface has relief, so
-    patterned glass shows its pattern in the reflections. The trail maps have no meaning on glass."""
-    glass = {"type": "thindielectric", "int_ior": shot.surface.pane_ior, "ext_ior": AIR_IOR}
+    patterned glass shows its pattern in the reflections. Where the trail map is wet (trail.pane_film)
+    it blends to wet glass: the reflectance of air|water|glass (frame.wet_pane_ior) under the film's
+    own surface normals, so a runner's track shows in the reflections."""
+    glass: dict[str, Any] = {"type": "thindielectric", "int_ior": shot.surface.pane_ior, "ext_ior": AIR_IOR}
     encoded = np.asarray(surface.normal_map)
-    if np.allclose(encoded[..., :2], 0.5, atol=1e-4):  # flat: no normal map to apply
+    if not np.allclose(encoded[..., :2], 0.5, atol=1e-4):  # relief: patterned glass
+        glass = {"type": "normalmap", "normalmap": _bitmap(encoded, raw=True), "bsdf": glass}
+    if first is None or first.film is None:
         return glass
-    return {"type": "normalmap", "normalmap": _bitmap(encoded, raw=True), "bsdf": glass}
+    wet = {"type": "thindielectric", "int_ior": wet_pane_ior(shot.surface.pane_ior), "ext_ior": AIR_IOR}
+    return {
+        "type": "blendbsdf",
+        "weight": _bitmap(first.film, raw=True),
+        "bsdf_0": glass,
+        "bsdf_1": {"type": "normalmap", "normalmap": _bitmap(first.film_normals, raw=True), "bsdf": wet},
+    }
 
 
 def background_matrix(shot: Shot, aspect: float) -> np.ndarray:
@@ -394,7 +404,7 @@ def scene_dict(
         SURFACE_ID: {
             "type": "rectangle",
             "to_world": scalar_transform(surface_matrix(shot)),
-            "bsdf": _pane_bsdf(shot, surface) if shot.surface.material == "pane" else {
+            "bsdf": _pane_bsdf(shot, surface, first) if shot.surface.material == "pane" else {
                 "type": "normalmap",
                 "normalmap": _bitmap(surface.normal_map, raw=True),
                 "bsdf": {

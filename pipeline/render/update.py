@@ -32,6 +32,8 @@ ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
 BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
 COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; only when trail.wet_coat > 0
 TINT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.spec_tint.data"  # porous ground only (trail.wet_model)
+FILM_KEY = f"{SURFACE_ID}.bsdf.weight.data"  # pane: where the glass is wet (trail.pane_film)
+FILM_NORMALS_KEY = f"{SURFACE_ID}.bsdf.bsdf_1.normalmap.data"
 
 
 class FrameUpdater:
@@ -51,7 +53,8 @@ class FrameUpdater:
         coat = (COAT_KEY,) if self.coat else ()
         # A pane (thin glass) has no roughness, base colour or coat: those keys are skipped there.
         tint = (TINT_KEY,) if shot.trail.wet_model == "porous" else ()
-        surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *tint)
+        film = (FILM_KEY, FILM_NORMALS_KEY) if shot.surface.material == "pane" and shot.trail.pane_film > 0 else ()
+        surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *tint, *film)
         self.surface_keys = {k for k in surface_keys if k in self.params}
         required = surface_keys if shot.surface.material == "opaque" else ()
         for key in (*required, *((drops,) if pool_size else ())):
@@ -90,6 +93,9 @@ class FrameUpdater:
             p[BASE_COLOR_KEY] = mi.TensorXf(to_mitsuba_rows(frame.base_color))
         if COAT_KEY in self.surface_keys and frame.coat is not None:
             p[COAT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.coat))
+        if FILM_KEY in self.surface_keys and frame.film is not None:
+            p[FILM_KEY] = mi.TensorXf(to_mitsuba_rows(frame.film))
+            p[FILM_NORMALS_KEY] = mi.TensorXf(to_mitsuba_rows(frame.film_normals))
         if TINT_KEY in self.surface_keys and frame.spec_tint is not None:
             p[TINT_KEY] = mi.TensorXf(to_mitsuba_rows(frame.spec_tint))
         p.update()
