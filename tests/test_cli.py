@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.cli import main
-from pipeline.config import Shot, load_shot
+from pipeline.config import Shot, ShotError, key_owners, load_shot, parse_shot
 from pipeline.io.images import read_exr
 from pipeline.io.simframes import DROPLET_FIELDS, read_droplets, read_trail
 
@@ -52,8 +52,11 @@ def test_readme_documents_every_shot_key_as_droplets_keys_prints_it():
     readme = (ROOT / "README.md").read_text()
     documented = readme.split("<!-- keys:start -->\n")[1].split("<!-- keys:end -->")[0]
     assert documented == key_reference(), "README key tables are stale: paste `droplets keys` between the markers"
-    for section, model in Shot.model_fields.items():
-        for key in model.annotation.model_fields:
+    from pipeline.sim.models import CONFIGS
+
+    for section, field in Shot.model_fields.items():
+        classes = CONFIGS.values() if section == "physics" else [field.annotation]  # [physics]: every model's
+        for key in {k for cls in classes for k in cls.model_fields}:
             assert f"| `{key}` |" in documented, f"[{section}] {key} undocumented"
 
 
@@ -67,6 +70,11 @@ BAD_SHOTS = [
     ("[droplets]\nradius = [0.004, 0.002]\n", "droplets.radius", "larger than max"),
     ("[droplets]\nregion = [[0.2, 0.1], [0, 1]]\n", "droplets.region", "reversed"),
     ('[physics]\nmodel = "navier"\n', "physics.model", "jonsson-hast"),
+    ("[physics]\nmodel = 3\n", "physics.model", "Input should be 'jonsson-hast' or 'physical'"),
+    ("physics = 3\n", "physics", "Input should be a table of keys"),
+    ("[physics]\nmax_sped = 0.2\n", "physics.max_sped", "unknown key (did you mean 'max_speed'?)"),
+    ('[physics]\nmodel = "physical"\nmaterail = "glass"\n', "physics.materail", "(did you mean 'material'?)"),
+    ('[physics]\nmodel = "physical"\ntheta_a = 30.0\ntheta_r = 40.0\n', "physics.theta_r", "must be below"),
     ('[surface]\ntexture = "missing.png"\n', "surface.texture", "file not found"),
     ('[surface]\ntexture = "garbage.png"\n', "surface.texture", "not an image"),
     ("[shot\nframes = 3\n", "malformed TOML", ""),
@@ -86,6 +94,74 @@ def test_bad_shot_is_rejected_with_file_key_reason_and_exit_2(tmp_path, capsys, 
         assert str(shot) in err and key in err and reason in err, err
     assert not out.exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["garbage.png", "shot.toml"]
+
+
+def _model_keys() -> list[tuple[str, str, str, str]]:
+    """(section, key, the model that alone reads it, another model) for every such key."""
+    from pipeline.sim.models import CONFIGS
+
+    cases = []
+    for name, config in CONFIGS.items():
+        others = [other for other in CONFIGS if other != name]
+        sections = {"physics": list(config.model_fields)}
+        for own in config.OWN_KEYS:
+            section, _, key = own.partition(".")
+            sections.setdefault(section, []).extend(
+                [key] if key else list(Shot.model_fields[section].annotation.model_fields)
+            )
+        for section, keys in sections.items():
+            for key in keys:
+                if key_owners(section, key) == [name]:
+                    cases += [(section, key, name, other) for other in others]
+    return cases
+
+
+MODEL_KEYS = _model_keys()
+
+
+def test_every_model_has_keys_of_its_own_to_refuse():
+    assert {("physics", "max_speed", "jonsson-hast", "physical"), ("physics", "material", "physical", "jonsson-hast"),
+            ("rain", "rate", "physical", "jonsson-hast"), ("rain", "beads", "physical", "jonsson-hast"),
+            ("trail", "drying_time", "physical", "jonsson-hast")} <= set(MODEL_KEYS)
+    assert ("physics", "gravity") not in {(s, k) for s, k, _, _ in MODEL_KEYS}  # both read it
+
+
+@pytest.mark.parametrize(("section", "key", "owner", "model"), MODEL_KEYS)
+def test_a_key_the_chosen_model_does_not_read_is_refused_in_one_line(section, key, owner, model):
+    """Each model's keys under the other model: refused, naming the file, the key and its model."""
+
+    default = Shot.model_fields[section].annotation.model_fields[key].default if section != "physics" else None
+    data = {"physics": {"model": model}, section: {key: default if default is not None else 1.0}}
+    if section == "physics":
+        data["physics"] = {"model": model, key: 1.0}
+    with pytest.raises(ShotError) as caught:
+        parse_shot(data, "scenes/x.toml")
+    assert str(caught.value) == f'scenes/x.toml: {section}.{key}: read only by model "{owner}", not "{model}"'
+
+
+def test_the_refusal_reaches_the_command_line_and_the_chosen_models_keys_pass(tmp_path, capsys):
+    shot = write(tmp_path, '[physics]\nmodel = "jonsson-hast"\n[rain]\nrate = 1500.0\n')
+    assert main(["check", str(shot)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f'droplets: error: {shot}: rain.rate: read only by model "physical", not "jonsson-hast"'
+    # The same keys under the model that reads them load; the default model reads max_speed.
+    parse_shot({"physics": {"model": "physical"}, "rain": {"rate": 1500.0}, "trail": {"drying_time": 1.0}})
+    parse_shot({"physics": {"max_speed": 0.001}})
+    with pytest.raises(ShotError, match='physics.max_speed: read only by model "jonsson-hast", not "physical"'):
+        parse_shot({"physics": {"model": "physical", "max_speed": 0.001}})
+
+
+def test_switching_model_by_override_drops_the_old_models_keys():
+    shot = parse_shot({"physics": {"max_speed": 0.5}}).with_overrides("physics", model="physical", material="glass")
+    assert shot.physics.model == "physical" and not hasattr(shot.physics, "max_speed")
+    assert "rain" not in parse_shot({}).to_toml_dict()  # a resolved paper shot reloads: no [rain]
+    assert parse_shot(parse_shot({}).to_toml_dict()).to_toml_dict() == parse_shot({}).to_toml_dict()
+
+
+def test_every_shipped_shot_loads():
+    for path in sorted((ROOT / "scenes").glob("*.toml")):
+        shot = load_shot(path)
+        assert parse_shot(shot.to_toml_dict(), path).simulation_key() == shot.simulation_key()
 
 
 def test_missing_shot_file_is_a_clean_error(tmp_path, capsys):

@@ -22,10 +22,10 @@ import numba
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
-from .fields import sample_scalar
+from .sampling import sample_scalar
 from .trail import FASTMATH
 
-# Per-material defaults of the spread and correlation length: config.MATERIALS.
+# Per-material defaults of the spread and correlation length: models/physical_config.MATERIALS.
 # The field is stored at this many texels per correlation length (bilinear lookup resolves it).
 TEXELS_PER_LENGTH = 4.0
 MAX_TEXELS = 2048

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.config import MATERIALS
+from pipeline.sim.models.physical_config import MATERIALS
 from pipeline.sim.pinning import (
     contact_line_force,
     line_average,

@@ -10,7 +10,7 @@ import pytest
 
 from pipeline.config import Shot, parse_shot
 from pipeline.geometry import droplet_mass
-from pipeline.sim.physical import PhysicalSimulation
+from pipeline.sim.models.physical import PhysicalSimulation
 from pipeline.sim.surface import build_surface
 from pipeline.stats import overlapping_pairs
 
