@@ -3,7 +3,8 @@
 Droplet spheres (radius R = a / sin(theta), centre R cos(theta) below the surface), the caps'
 shape state (contact radius, footprint centre, elongation, heading) and the
 trail-driven surface maps: roughness = lerp(dry, wet, W) (dry from the surface's roughness map
-when it has one), base colour darkened where wet, and the water film: a clear coat of strength
+when it has one), base colour darkened where wet (on porous ground darker and more saturated,
+`porous_wet_albedo`), and the water film: a clear coat of strength
 wet_coat * W over the dry material, thinning as the trail dries.
 """
 
@@ -45,6 +46,12 @@ class FrameData:
     """Footprint length along the heading over its width (n,), >= 1; 1 = round."""
     heading: np.ndarray | None = None
     """Unit footprint axis (n, 3), world, tangent to the surface."""
+    spec_tint: np.ndarray | None = None
+    """porous ground: the base specular's tint by the base colour, W (rows, cols); None elsewhere."""
+    film: np.ndarray | None = None
+    """pane: where the glass is wet, W (rows, cols), the blend weight of the wet glass; None elsewhere."""
+    film_normals: np.ndarray | None = None
+    """pane: encoded tangent-space normals (rows, cols, 3) of the water film's surface (pane_film_normals)."""
 
 
 def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -93,9 +100,15 @@ def _source_span(source: int, size: int) -> tuple[np.ndarray, np.ndarray]:
     return lo, np.minimum(lo + 1, source - 1)
 
 
-def wet_base_color(albedo: np.ndarray, wet_on_albedo: np.ndarray, darkening: float) -> np.ndarray:
-    """The base colour darkened where wet (model.md 6): albedo (rows, cols, 3) x (1 - d W)."""
-    return albedo * (1.0 - darkening * wet_on_albedo)[..., None]
+def wet_base_color(trail, albedo: np.ndarray, wet_on_albedo: np.ndarray) -> np.ndarray:
+    """The base colour where wet (model.md 6), per texel (so any tile of it alone gives the same
+    bytes): `trail.wet_model = "porous"` blends towards `porous_wet_albedo` by W, darker and more
+    saturated; `"film"` darkens, albedo (rows, cols, 3) x (1 - d W)."""
+    if trail.wet_model == "porous":
+        albedo = np.asarray(albedo, np.float32)
+        wet_colour = porous_wet_albedo(albedo, trail.pore_scattering)
+        return albedo + (wet_colour - albedo) * wet_on_albedo[..., None]
+    return albedo * (1.0 - trail.wet_darkening * wet_on_albedo)[..., None]
 
 
 # The trail maps are recomputed in tiles of this many texels a side (where the wetness changed).
@@ -126,7 +139,7 @@ class TrailMapsCache:
     def __call__(self, shot: Shot, surface: SurfaceMaps, wetness: np.ndarray) -> tuple[np.ndarray, ...]:
         trail = shot.trail
         key = (id(surface), surface.albedo.shape, wetness.shape, trail.dry_roughness, trail.wet_roughness,
-               trail.wet_darkening, trail.wet_coat)
+               trail.wet_darkening, trail.wet_coat, trail.wet_model, trail.pore_scattering)
         with self._lock:
             if self._key != key or not self._buffers:
                 self._key, self._dry = key, dry_roughness(shot, surface, wetness.shape)
@@ -161,7 +174,7 @@ class TrailMapsCache:
             part = wet[rows, cols] if wet.shape == shape else resample_rows(
                 wet, shape, np.arange(rows.start, rows.stop), cols
             )
-            base[rows, cols] = wet_base_color(surface.albedo[rows, cols], part, trail.wet_darkening)
+            base[rows, cols] = wet_base_color(trail, surface.albedo[rows, cols], part)
 
 
 # Buffers the trail-maps cache keeps at most (two serve a renderer: the current frame and the next).
@@ -196,7 +209,7 @@ def trail_maps(
     rough = roughness_map(wetness, dry, shot.trail.wet_roughness)
     coat = coat_map(wetness, shot.trail.wet_coat)
     wet = np.clip(wetness, 0, 1).astype(np.float32)
-    base = wet_base_color(surface.albedo, resample_to(wet, surface.albedo.shape[:2]), shot.trail.wet_darkening)
+    base = wet_base_color(shot.trail, surface.albedo, resample_to(wet, surface.albedo.shape[:2]))
     return rough, base, coat
 
 
@@ -251,6 +264,10 @@ def frame_data(
         feet=position,
         elongation=elongation,
         heading=heading,
+        # Under water the grains' own (white) reflection is index-matched away; what the base lobe
+        # still sends back is light from inside, coloured like the ground: tint it where wet.
+        spec_tint=np.clip(wetness, 0.0, 1.0).astype(np.float32) if shot.trail.wet_model == "porous" else None,
+        **_pane_film(shot, wetness),
     )
 
 
@@ -259,3 +276,63 @@ def roughness_map(wetness: np.ndarray, dry_roughness: float | np.ndarray, wet_ro
     number or a map of the wetness's shape."""
     w = np.clip(wetness, 0.0, 1.0).astype(np.float32)
     return (dry_roughness + (wet_roughness - dry_roughness) * w).astype(np.float32)
+
+
+def _pane_film(shot: Shot, wetness: np.ndarray) -> dict[str, np.ndarray]:
+    if shot.surface.material != "pane" or shot.trail.pane_film <= 0:
+        return {}
+    w = np.clip(wetness, 0.0, 1.0).astype(np.float32)
+    return {"film": w, "film_normals": pane_film_normals(w, shot.surface.size, shot.trail.pane_film)}
+
+
+def pane_film_normals(wetness: np.ndarray, size: tuple[float, float], thickness: float) -> np.ndarray:
+    """Encoded normals (n_ts + 1) / 2 of a water film of height thickness * W on a pane (model.md 2's
+    tangent frame: +x = +u, +y = +v, row 0 = v = 1): thinner at a track's edges, so there its surface
+    slopes and bends what the glass reflects."""
+    h = thickness * np.asarray(wetness, np.float64)
+    rows, cols = h.shape
+    dh_dy_rows, dh_dx = np.gradient(h, size[1] / rows, size[0] / cols)
+    dh_dy = -dh_dy_rows  # rows run down the surface (towards v = 0)
+    n = np.stack([-dh_dx, -dh_dy, np.ones_like(h)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    return ((n + 1.0) / 2.0).astype(np.float32)
+
+
+def wet_pane_ior(glass_ior: float, water_ior: float = 1.333) -> float:
+    """The index of a thin dielectric slab whose reflectance equals that of wet glass (air|water|glass|air,
+    incoherent: R_aw + R_wg + R_ga, a thin film has no absorption) — its slab reflectance 2R / (1 + R)."""
+    def fresnel0(n1: float, n2: float) -> float:
+        return ((n2 - n1) / (n2 + n1)) ** 2
+
+    total = fresnel0(1.0, water_ior) + fresnel0(water_ior, glass_ior) + fresnel0(glass_ior, 1.0)
+    face = total / (2.0 - total)  # solve 2R / (1 + R) = total
+    root = face**0.5
+    return (1.0 + root) / (1.0 - root)
+
+
+# Water's hemispherical (diffuse) reflectance from outside, and from inside by Lekner & Dorf's
+# r_i = 1 - (1 - r_e) / n^2 for n = 1.333: most light scattered up from under a film beyond the
+# critical angle (48.6 deg) is totally reflected back down onto the ground.
+WATER_DIFFUSE_REFLECTANCE = 0.066
+WATER_INTERNAL_REFLECTANCE = 1.0 - (1.0 - WATER_DIFFUSE_REFLECTANCE) / 1.333**2
+
+
+def porous_wet_albedo(albedo: np.ndarray, pore_scattering: float) -> np.ndarray:
+    """The base colour of fully wet porous ground (brick, stone, soil), per channel, float32.
+
+    Two causes, both darkening dark channels more than bright ones, so wet ground is darker and
+    more saturated (Jensen, Legakis & Dorsey 1999): (1) water in the pores lowers the grains' index
+    contrast, so they scatter less: the dry albedo is inverted to a single-scattering albedo of a
+    semi-infinite isotropic medium, a = (1 - s) / (1 + s), s = sqrt(1 - omega), its scattering scaled
+    by `pore_scattering` at the same absorption, and turned back; (2) the film over the ground traps
+    light by total internal reflection (Lekner & Dorf 1988): a (1 - r_i) / (1 - a r_i). The film's
+    own outer reflection is the clear coat's (the sheen), not part of this colour."""
+    a = np.clip(np.asarray(albedo, np.float64), 0.0, 0.999)
+    s = (1.0 - a) / (1.0 + a)
+    omega = 1.0 - s * s
+    absorb_over_scatter = (1.0 - omega) / np.maximum(omega, 1e-12)
+    omega_wet = 1.0 / (1.0 + absorb_over_scatter / pore_scattering)
+    s_wet = np.sqrt(1.0 - omega_wet)
+    a_pores = (1.0 - s_wet) / (1.0 + s_wet)
+    r = WATER_INTERNAL_REFLECTANCE
+    return (a_pores * (1.0 - r) / (1.0 - a_pores * r)).astype(np.float32)

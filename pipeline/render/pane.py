@@ -13,6 +13,7 @@ from ..geometry import surface_frame
 from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
 from .camera import camera_placement
+from .frame import FrameData, wet_pane_ior
 from .plugins import AIR_IOR, bitmap, scalar_transform, vec
 
 BACKGROUND_ID = "background"
@@ -21,15 +22,25 @@ BACKGROUND_ID = "background"
 BACKGROUND_MARGIN = 1.25
 
 
-def pane_bsdf(shot: Shot, surface: SurfaceMaps) -> dict[str, Any]:
+def pane_bsdf(shot: Shot, surface: SurfaceMaps, first: FrameData | None = None) -> dict[str, Any]:
     """A thin glass sheet: Mitsuba's `thindielectric` (both faces, straight-through transmission,
     the multiply reflected Fresnel of a slab), under `normalmap` when the surface has relief, so
-    patterned glass shows its pattern in the reflections. The trail maps have no meaning on glass."""
-    glass = {"type": "thindielectric", "int_ior": shot.surface.pane_ior, "ext_ior": AIR_IOR}
+    patterned glass shows its pattern in the reflections. Where the trail map is wet (trail.pane_film)
+    it blends to wet glass: the reflectance of air|water|glass (frame.wet_pane_ior) under the film's
+    own surface normals, so a runner's track shows in the reflections."""
+    glass: dict[str, Any] = {"type": "thindielectric", "int_ior": shot.surface.pane_ior, "ext_ior": AIR_IOR}
     encoded = np.asarray(surface.normal_map)
-    if np.allclose(encoded[..., :2], 0.5, atol=1e-4):  # flat: no normal map to apply
+    if not np.allclose(encoded[..., :2], 0.5, atol=1e-4):  # relief: patterned glass
+        glass = {"type": "normalmap", "normalmap": bitmap(encoded, raw=True), "bsdf": glass}
+    if first is None or first.film is None:
         return glass
-    return {"type": "normalmap", "normalmap": bitmap(encoded, raw=True), "bsdf": glass}
+    wet = {"type": "thindielectric", "int_ior": wet_pane_ior(shot.surface.pane_ior), "ext_ior": AIR_IOR}
+    return {
+        "type": "blendbsdf",
+        "weight": bitmap(first.film, raw=True),
+        "bsdf_0": glass,
+        "bsdf_1": {"type": "normalmap", "normalmap": bitmap(first.film_normals, raw=True), "bsdf": wet},
+    }
 
 
 def background_matrix(shot: Shot, aspect: float) -> np.ndarray:

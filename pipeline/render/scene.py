@@ -84,7 +84,7 @@ def scene_dict(
         SURFACE_ID: {
             "type": "rectangle",
             "to_world": scalar_transform(surface_matrix(shot)),
-            "bsdf": pane_bsdf(shot, surface) if shot.surface.material == "pane" else {
+            "bsdf": pane_bsdf(shot, surface, first) if shot.surface.material == "pane" else {
                 "type": "normalmap",
                 "normalmap": bitmap(surface.normal_map, raw=True),
                 "bsdf": {
@@ -98,6 +98,8 @@ def scene_dict(
                         if shot.trail.wet_coat > 0 and first.coat is not None
                         else {}
                     ),
+                    # Porous ground (frame.porous_wet_albedo): the wet base lobe reflects coloured.
+                    **({"spec_tint": bitmap(first.spec_tint, raw=True)} if first.spec_tint is not None else {}),
                 },
             },
         },

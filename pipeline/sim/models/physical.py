@@ -10,8 +10,11 @@ static by the Furmidge retention F0 = k gamma w (cos theta_r - cos theta_a) (4.3
             at the predicted midpoint (exponential integrator: exact terminal speed, 2nd order)
 
 then the drop leaves a film and shrinks (4.5), sheds pearls above the critical capillary number
-(4.6) and lengthens along its heading (5). Merging (4.8) runs between substeps, rain (4.9) and
-drying (4.11) between frames, in `PhysicalSimulation.step_frame`. Every drop is independent within a
+(4.6) and lengthens along its heading (5). With the heterogeneous pinning field (4.13) F0 is the
+Furmidge integral over the contact line (`pinning.contact_line_force`), whose part across the motion
+pulls the drop sideways, and pearls pinch off at defects (4.14). Merging (4.8) runs between substeps,
+where rain (4.9) lands on its own substep; drying (4.11) between frames, in
+`PhysicalSimulation.step_frame`. Every drop is independent within a
 substep, so the kernel is deterministic at any thread count. Surface frame as in `sim.state`.
 """
 
@@ -28,6 +31,7 @@ from ...io.simframes import Column
 from .. import fields
 from ..fields import dry_in_place, footprint_bumpiness, rain_arrivals
 from ..merging import merge_overlapping
+from ..pinning import MAX_SAMPLES, MIN_SAMPLES, contact_line_force, pinning_field
 from ..sampling import sample_normal, sample_scalar
 from ..simulation import ModelSimulation, local_gravity, surface_axes
 from ..state import DropletState, initial_arrays
@@ -68,6 +72,11 @@ class Params(NamedTuple):
     pearls: float
     footprint: float
     affinity_bump: float
+    hetero: float  # heterogeneous pinning on (4.13)
+    retention_k: float
+    pin_length: float  # correlation length of the pinning field, metres
+    cosr_mean: float  # mean and standard deviation of cos theta_r over the field (4.14)
+    cosr_sd: float
 
 
 class PhysicalState(DropletState):
@@ -82,6 +91,11 @@ class PhysicalState(DropletState):
         Column("pearl_run", np.float64),  # metres slid since the last pearl
     )
 
+# Heterogeneous pearling (4.14): a cornered tail pinches off where its receding line crosses a defect
+# that pins it this many standard deviations beyond the mean (cos theta_r above), and not again within
+# its own contact radius; the pearl's size scales with the defect's strength within these bounds.
+PEARL_DEFECT = 1.0
+PEARL_SIZE_BOUNDS = (0.5, 2.0)
 # Rim samples for the trail attraction (a contact line split into this many arcs).
 RIM_SAMPLES = 8
 # A drop whose contact radius has shrunk below this has spread into its film: it is spent.
@@ -198,14 +212,15 @@ def _advance(px, py, ux, uy, m, a, dt, normals, p, wind2, wind_x, wind_y, extra_
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def physical_step(
     x, y, vx, vy, mass, radius, alive, hx, hy, elongation, pearl_run, stamp_x, stamp_y,
-    segments, segment_count, pearls, pearl_count, film, normals, wetness, affinity, p, t,
+    segments, segment_count, pearls, pearl_count, film, normals, wetness, affinity, cos_a, cos_r, p, t,
 ) -> None:
     """One substep of every live drop, in place (see the module header for the equations).
 
     segments (n, capacity, 5) and segment_count (n,): trail capsules as in `paper.advance_frame`;
     pearls (n, capacity, 3) rows (x, y, mass) and pearl_count (n,): pearls shed this frame;
     film (n,): mass each drop left behind this frame (kg); wetness, affinity: (rows, cols) maps;
-    p: the constants (`Params`); t: the time at the start of the substep, seconds.
+    cos_a, cos_r: the pinning field (4.13, read when p.hetero); p: the constants (`Params`);
+    t: the time at the start of the substep, seconds.
     """
     n = x.shape[0]
     width = p.width
@@ -234,12 +249,20 @@ def physical_step(
         v = py / height
         w = 2.0 * a  # contact width
         retention = 0.0
+        factor = 1.0
         if p.pinning > 0.0:
             factor = sample_scalar(affinity, u, v)
             if p.footprint > 0.0 and p.affinity_bump > 0.0:
                 bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p.footprint))
                 factor *= 1.0 + p.affinity_bump * bump
             retention = p.retention * gamma * w * factor
+        hetero = p.pinning > 0.0 and p.hetero > 0.0
+        samples = MIN_SAMPLES
+        if hetero:  # contact-line samples at most half a correlation length apart (pinning.line_samples)
+            samples = int(math.ceil(2.0 * math.pi * a / (0.5 * p.pin_length)))
+            samples = min(MAX_SAMPLES, max(MIN_SAMPLES, samples + samples % 2))
+        g_in_plane = math.sqrt(p.gx ** 2 + p.gy ** 2)
+        tail_z = 0.0
         # The bump map's force varies texel by texel: a substep is cut into pieces that each move
         # the drop at most one bump texel, so the result converges with the map, not with dt
         # (at 10 substeps a fast drop crosses several texels per substep).
@@ -262,7 +285,28 @@ def physical_step(
             if p.attract > 0.0:
                 pull_x, pull_y = _attraction(wetness, qx, qy, tx, ty, a, p)
             held = retention
-            if retention > 0.0 and p.wet_retention > 0.0:
+            if hetero:
+                # Furmidge over the contact line (4.13): moving, along the velocity; at rest, along
+                # the fall line (where it would go). Moving, the line's sideways pull steers it.
+                if moving > 0.0:
+                    ex = tx / moving
+                    ey = ty / moving
+                elif g_in_plane > 0.0:
+                    ex = p.gx / g_in_plane
+                    ey = p.gy / g_in_plane
+                else:
+                    ex = heading_x
+                    ey = heading_y
+                eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
+                scale = p.retention_k * gamma * w * factor
+                held = scale * max(eff, 0.0)
+                if moving > 0.0:
+                    pull_x -= scale * side * ey
+                    pull_y += scale * side * ex
+                    # The tail's receding line: how strongly the ground right behind it pins (4.14).
+                    cr = sample_scalar(cos_r, (qx - a * ex) / width, (qy - a * ey) / height)
+                    tail_z = max(tail_z, (cr - p.cosr_mean) / p.cosr_sd)
+            if held > 0.0 and p.wet_retention > 0.0:
                 held *= 1.0 - p.wet_retention * _wet_ahead(wetness, qx, qy, heading_x, heading_y, a + 1.5 * texel, p)
             qx, qy, tx, ty = _advance(
                 qx, qy, tx, ty, m, a, h, normals, p, wind2, wind_x, wind_y, pull_x, pull_y, held
@@ -286,8 +330,14 @@ def physical_step(
         # Pearls from the tail above the critical capillary number (4.6).
         if p.pearls > 0.0 and capillary > p.ca_pearl:
             pearl_run[i] += step
-            if pearl_run[i] >= p.pearl_spacing * a and pearl_count[i] < pearl_capacity:
-                shed = p.pearl_fraction * m
+            if hetero:  # pinch-off where the cornered tail crosses a defect, at most once per radius
+                pinch = tail_z >= PEARL_DEFECT and pearl_run[i] >= a
+                size = min(PEARL_SIZE_BOUNDS[1], max(PEARL_SIZE_BOUNDS[0], tail_z / PEARL_DEFECT))
+            else:
+                pinch = pearl_run[i] >= p.pearl_spacing * a
+                size = 1.0
+            if pinch and pearl_count[i] < pearl_capacity:
+                shed = p.pearl_fraction * size * m
                 k = pearl_count[i]
                 # Left just behind the tail, clear of the drop's contact line (so it does not
                 # merge straight back): centre distance a + its own radius, and a hair more.
@@ -328,8 +378,10 @@ def physical_step(
 class PhysicalSimulation(ModelSimulation):
     """A shot's drops, trail and water budget under `model = "physical"`, a frame at a time.
 
-    Between substeps overlapping drops merge (4.8); between frames pearls and rain join as new
-    drops with new ids (4.6, 4.9) and the trail dries (4.11). `water_left` (kg) is the film left
+    Between substeps overlapping drops merge (4.8), raindrops land on their substep and merge there
+    (4.9); between frames pearls join as new drops with new ids (4.6; one left on a drop merges into
+    it at once) and the trail dries (4.11). With `pinning_field` the retention is the Furmidge
+    integral over the contact line of a seeded contact-angle field (4.13, `pinning`). `water_left` (kg) is the film left
     behind, `water_gone` (kg) what ran off the surface: drops + water_left + water_gone = water_in.
     """
 
@@ -356,6 +408,12 @@ class PhysicalSimulation(ModelSimulation):
             by = rng.uniform(0.0, self.height, shot.rain.beads)
             radius = rng.uniform(lo, hi, shot.rain.beads)
             self._add(bx, by, droplet_mass(radius, self._theta), np.full(len(bx), -1, np.int64))
+        if phys.merging:  # beads scattered onto each other or onto a drop are one drop from the start
+            s = self.state
+            merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.parent, self._theta,
+                              WATER_DENSITY)
+            self.state = s.select(s.alive.copy())
+            self.state.parent[:] = -1
         s = self.state
         self.water_in = float(np.sum(s.mass))
         self.water_left = 0.0
@@ -363,6 +421,15 @@ class PhysicalSimulation(ModelSimulation):
         theta_a, theta_r = phys.angles()
         theta = math.radians(self._theta)
         wind = np.asarray(phys.wind, dtype=np.float64)
+        spread = phys.resolved("pinning_spread")
+        length = phys.resolved("pinning_length")
+        hetero = phys.pinning and phys.pinning_field and spread > 0.0
+        cosr_mean, cosr_sd = 0.0, 1.0
+        self._cos_a = self._cos_r = np.zeros((1, 1))
+        if hetero:  # the surface's contact-angle field (4.13), seeded by the shot
+            pf = pinning_field((self.width, self.height), theta_a, theta_r, spread, length, shot.shot.seed)
+            self._cos_a, self._cos_r = pf.cos_a, pf.cos_r
+            cosr_mean, cosr_sd = float(np.mean(pf.cos_r)), max(float(np.std(pf.cos_r)), 1e-12)
         self.params = Params(
             width=float(self.width),
             height=float(self.height),
@@ -395,6 +462,11 @@ class PhysicalSimulation(ModelSimulation):
             pearls=float(phys.pearls),
             footprint=float(phys.footprint_samples),
             affinity_bump=float(phys.affinity_bump if phys.footprint_samples else 0.0),
+            hetero=float(hetero),
+            retention_k=float(phys.retention_k),
+            pin_length=float(length),
+            cosr_mean=cosr_mean,
+            cosr_sd=cosr_sd,
         )
         self.affinity = self._affinity_field(surface)
         self._stamp_spots(s.x, s.y, s.radius)
@@ -422,9 +494,25 @@ class PhysicalSimulation(ModelSimulation):
 
     def step_frame(self) -> int:
         """Advance to the next frame; returns the number of drop-substeps computed."""
-        shot, s, p = self.shot, self.state, self.params
-        n = len(s)
+        shot, p = self.shot, self.params
         substeps = shot.shot.substeps
+        # Rain (4.9): each drop lands at its own time in the frame, on the substep grid; until then it
+        # is not on the surface (not alive), and it merges in the substep it lands.
+        landing = np.zeros(0, np.int64)
+        rain_rows = np.zeros(0, np.int64)
+        rx = ry = ra = np.zeros(0)
+        if shot.rain.rate > 0:
+            rx, ry, ra, rt = rain_arrivals(self._rain_rng, shot.rain.rate, self.width, self.height,
+                                           1.0 / shot.shot.fps, shot.rain.radius)
+            mass = droplet_mass(ra, self._theta)
+            self.water_in += float(np.sum(mass))
+            start = len(self.state)
+            self._add(rx, ry, mass, np.full(len(rx), -1, np.int64))
+            rain_rows = np.arange(start, start + len(rx))
+            landing = np.minimum((rt / shot.dt).astype(np.int64), substeps - 1)
+            self.state.alive[rain_rows] = False
+        s = self.state
+        n = len(s)
         segments = np.empty((n, substeps + 2, SEGMENT_FIELDS))
         segment_count = np.zeros(n, np.int64)
         pearls = np.empty((n, substeps, 3))
@@ -432,10 +520,11 @@ class PhysicalSimulation(ModelSimulation):
         film = np.zeros(n)
         parent_before = s.parent.copy()
         for k in range(substeps):
+            s.alive[rain_rows[landing == k]] = True
             physical_step(
                 s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.hx, s.hy, s.elongation,
                 s.pearl_run, s.stamp_x, s.stamp_y, segments, segment_count, pearls, pearl_count, film,
-                self._normals, self.wetness, self.affinity, p, self.time + k * shot.dt,
+                self._normals, self.wetness, self.affinity, self._cos_a, self._cos_r, p, self.time + k * shot.dt,
             )
             if shot.physics.merging:
                 merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.parent,
@@ -451,20 +540,34 @@ class PhysicalSimulation(ModelSimulation):
         self.water_gone += float(np.sum(s.mass[ran_off]))
         self.retired = s.select(gone)
         self.state = s.select(s.alive)
-        # Pearls (from the drops' tails) and rain join as new drops, at rest, with new ids.
+        if len(rx):  # where the rain landed is wet
+            self._stamp_spots(rx, ry, ra)
+        # Pearls (from the drops' tails) join as new drops, at rest, with new ids; one left on another
+        # drop merges into it at once (no written frame holds overlapping drops).
         owners = np.repeat(np.arange(n), pearl_count)
         rows = np.concatenate([pearls[i, : pearl_count[i]] for i in range(n)]) if len(owners) else np.empty((0, 3))
         if len(rows):
+            first_pearl = len(self.state)
             self._add(rows[:, 0], rows[:, 1], rows[:, 2], s.id[owners])
-        if shot.rain.rate > 0:
-            rx, ry, ra, _ = rain_arrivals(self._rain_rng, shot.rain.rate, self.width, self.height,
-                                          1.0 / shot.shot.fps, shot.rain.radius)
-            mass = droplet_mass(ra, self._theta)
-            self.water_in += float(np.sum(mass))
-            self._add(rx, ry, mass, np.full(len(rx), -1, np.int64))
-            self._stamp_spots(rx, ry, ra)
+            if shot.physics.merging:
+                self._merge_new(first_pearl)
         self.frame += 1
         return n * substeps
+
+    def _merge_new(self, first_new: int) -> None:
+        """Merge overlaps after rows from `first_new` on joined; an absorbed new row (a pearl left on a
+        drop) leaves no trace, any other absorbed drop is retired in this frame's table."""
+        s = self.state
+        before = s.alive.copy()
+        merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.parent, self._theta,
+                          WATER_DENSITY)
+        absorbed = before & ~s.alive
+        if not absorbed.any():
+            return
+        old = absorbed.copy()
+        old[first_new:] = False
+        self.retired = s.select(old) if self.retired is None else self.retired.append(s.select(old))
+        self.state = s.select(~absorbed)
 
     def _add(self, x, y, mass, parent) -> None:
         """New drops at rest (pearls, rain, beads), with the next ids."""
