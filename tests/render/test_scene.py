@@ -186,7 +186,9 @@ def test_studio_shadow_rays_pick_each_light_by_the_irradiance_it_gives(render_va
     radiance. Unbiased (the image tests' references, made with equal weights, still pass)."""
     import mitsuba as mi
 
-    from pipeline.render.scene import STUDIO_WINDOW_RADIANCE, camera_placement, scene_dict, window_centre
+    from pipeline.render.camera import camera_placement
+    from pipeline.render.lights import STUDIO_WINDOW_RADIANCE, window_centre
+    from pipeline.render.scene import scene_dict
 
     shot = small_shot(light={"type": "studio"})
     surface = build_surface(shot.surface)
