@@ -35,6 +35,7 @@ from ..pinning import MAX_SAMPLES, MIN_SAMPLES, contact_line_force, pinning_fiel
 from ..sampling import sample_normal, sample_scalar
 from ..simulation import ModelSimulation, local_gravity, surface_axes
 from ..state import DropletState, initial_arrays
+from ..tracks import EDGE_REACH, dry_floor, stamp_tracks
 from ..trail import FASTMATH, SEGMENT_FIELDS, close_segments, emit
 
 
@@ -358,13 +359,15 @@ def physical_step(
         if spent:  # spread into its film
             film[i] += m
             mass[i] = 0.0
-        # Trail capsules, as in the paper model: whenever the drop has moved its contact radius.
+        # Trail capsules, as in the paper model: whenever the drop has moved its contact radius. Each
+        # carries the half width the contact line sweeps across the heading: the footprint's, a / sqrt(e)
+        # (an elongated drop of the same contact area is narrower across its motion; section 5, 6).
         lx = stamp_x[i]
         ly = stamp_y[i]
         count = segment_count[i]
         reach = max(a, p.a_min)
         if off or spent or ((qx - lx) ** 2 + (qy - ly) ** 2 >= reach * reach and count < seg_capacity - 1):
-            emit(segments, i, count, lx, ly, qx, qy, reach)
+            emit(segments, i, count, lx, ly, qx, qy, max(a / math.sqrt(elongation[i]), p.a_min))
             segment_count[i] = count + 1
             stamp_x[i] = qx
             stamp_y[i] = qy
@@ -471,6 +474,12 @@ class PhysicalSimulation(ModelSimulation):
         self.affinity = self._affinity_field(surface)
         self._stamp_spots(s.x, s.y, s.radius)
 
+    def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
+        """Swept tracks (section 6): footprint-wide, thinner at the edges, ragged where the field pins."""
+        reach = EDGE_REACH if self.params.hetero else 0.0
+        stamp_tracks(self.wetness, segments, counts, self.width, self.height, numba.get_num_threads(),
+                     self._cos_r, self.params.cosr_mean, self.params.cosr_sd, reach)
+
     def _new_columns(self, parent: np.ndarray) -> dict[str, np.ndarray]:
         """This model's columns of drops that appear at rest: round, heading down the slope."""
         k = len(parent)
@@ -529,9 +538,11 @@ class PhysicalSimulation(ModelSimulation):
             if shot.physics.merging:
                 merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.parent,
                                   self._theta, WATER_DENSITY)
-        close_segments(s.x, s.y, s.radius, s.alive, s.stamp_x, s.stamp_y, segments, segment_count)
-        if shot.trail.drying_time is not None:
+        close_segments(s.x, s.y, s.radius / np.sqrt(s.elongation), s.alive, s.stamp_x, s.stamp_y, segments,
+                       segment_count)
+        if shot.trail.drying_time is not None:  # the film thins everywhere; where it was thin, it is gone
             dry_in_place(self.wetness, 1.0 / shot.shot.fps, shot.trail.drying_time)
+            dry_floor(self.wetness)
         self._stamp(segments, segment_count)
         self.water_left += float(np.sum(film))
         gone = ~s.alive
