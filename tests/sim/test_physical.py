@@ -194,9 +194,9 @@ def test_a_drop_beside_an_earlier_trail_joins_it_far_more_often_than_on_dry_grou
 
         def paint(sim):
             if wet:
-                cols = sim.wetness.shape[1]
+                cols = sim.wetted.shape[1]
                 lo, hi = int((stripe - 0.003 / 0.2) * cols), int((stripe + 0.003 / 0.2) * cols)
-                sim.wetness[:, lo:hi] = 1.0
+                sim.wetted[:, lo:hi] = 1.0  # the map the contact line reads (4.7)
 
         _, tables = simulate(shot, setup=paint)
         u = tables[-1]["uv"][0, 0]

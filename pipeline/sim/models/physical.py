@@ -36,7 +36,7 @@ from ..sampling import sample_normal, sample_scalar
 from ..simulation import ModelSimulation, local_gravity, surface_axes
 from ..state import DropletState, initial_arrays
 from ..tracks import EDGE_REACH, dry_floor, stamp_tracks
-from ..trail import FASTMATH, SEGMENT_FIELDS, close_segments, emit
+from ..trail import FASTMATH, SEGMENT_FIELDS, close_segments, emit, stamp_capsules
 
 
 class Params(NamedTuple):
@@ -367,7 +367,8 @@ def physical_step(
         count = segment_count[i]
         reach = max(a, p.a_min)
         if off or spent or ((qx - lx) ** 2 + (qy - ly) ** 2 >= reach * reach and count < seg_capacity - 1):
-            emit(segments, i, count, lx, ly, qx, qy, max(a / math.sqrt(elongation[i]), p.a_min))
+            emit(segments, i, count, lx, ly, qx, qy, reach)
+            segments[i, count, SEGMENT_FIELDS] = max(a / math.sqrt(elongation[i]), p.a_min)
             segment_count[i] = count + 1
             stamp_x[i] = qx
             stamp_y[i] = qy
@@ -472,12 +473,22 @@ class PhysicalSimulation(ModelSimulation):
             cosr_sd=cosr_sd,
         )
         self.affinity = self._affinity_field(surface)
+        self.wetted = np.zeros_like(self.wetness)  # the ground the contact line reads as wet (_stamp)
         self._stamp_spots(s.x, s.y, s.radius)
 
     def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
-        """Swept tracks (section 6): footprint-wide, thinner at the edges, ragged where the field pins."""
+        """Rows (x0, y0, x1, y1, a[, half width]). Two maps (section 6): `wetted`, the ground the contact
+        line has wetted (capsules of radius a, as the paper's trail: what trail attraction and wet
+        retention read, 4.7), and `wetness`, the film the swept track leaves (written and rendered):
+        footprint-wide across the heading, thinner at the edges, ragged where the field pins."""
+        threads = numba.get_num_threads()
+        stamp_capsules(self.wetted, segments, counts, self.width, self.height, threads)
+        tracks = segments
+        if segments.shape[2] == SEGMENT_FIELDS:  # spots: round, the half width is a
+            tracks = np.concatenate([segments, segments[:, :, 4:5]], axis=2)
+        tracks = np.ascontiguousarray(np.concatenate([tracks[:, :, :4], tracks[:, :, 5:6]], axis=2))
         reach = EDGE_REACH if self.params.hetero else 0.0
-        stamp_tracks(self.wetness, segments, counts, self.width, self.height, numba.get_num_threads(),
+        stamp_tracks(self.wetness, tracks, counts, self.width, self.height, threads,
                      self._cos_r, self.params.cosr_mean, self.params.cosr_sd, reach)
 
     def _new_columns(self, parent: np.ndarray) -> dict[str, np.ndarray]:
@@ -522,7 +533,7 @@ class PhysicalSimulation(ModelSimulation):
             self.state.alive[rain_rows] = False
         s = self.state
         n = len(s)
-        segments = np.empty((n, substeps + 2, SEGMENT_FIELDS))
+        segments = np.empty((n, substeps + 2, SEGMENT_FIELDS + 1))  # + the swept half width (_stamp)
         segment_count = np.zeros(n, np.int64)
         pearls = np.empty((n, substeps, 3))
         pearl_count = np.zeros(n, np.int64)
@@ -533,14 +544,18 @@ class PhysicalSimulation(ModelSimulation):
             physical_step(
                 s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.hx, s.hy, s.elongation,
                 s.pearl_run, s.stamp_x, s.stamp_y, segments, segment_count, pearls, pearl_count, film,
-                self._normals, self.wetness, self.affinity, self._cos_a, self._cos_r, p, self.time + k * shot.dt,
+                self._normals, self.wetted, self.affinity, self._cos_a, self._cos_r, p, self.time + k * shot.dt,
             )
             if shot.physics.merging:
                 merge_overlapping(s.id, s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.parent,
                                   self._theta, WATER_DENSITY)
-        close_segments(s.x, s.y, s.radius / np.sqrt(s.elongation), s.alive, s.stamp_x, s.stamp_y, segments,
-                       segment_count)
+        before = segment_count.copy()
+        close_segments(s.x, s.y, s.radius, s.alive, s.stamp_x, s.stamp_y, segments, segment_count)
+        closed = np.flatnonzero(segment_count > before)
+        segments[closed, segment_count[closed] - 1, SEGMENT_FIELDS] = np.maximum(
+            s.radius[closed] / np.sqrt(s.elongation[closed]), SPENT_RADIUS)
         if shot.trail.drying_time is not None:  # the film thins everywhere; where it was thin, it is gone
+            dry_in_place(self.wetted, 1.0 / shot.shot.fps, shot.trail.drying_time)
             dry_in_place(self.wetness, 1.0 / shot.shot.fps, shot.trail.drying_time)
             dry_floor(self.wetness)
         self._stamp(segments, segment_count)
