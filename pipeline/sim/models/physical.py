@@ -12,7 +12,8 @@ static by the Furmidge retention F0 = k gamma w (cos theta_r - cos theta_a) (4.3
 then the drop leaves a film and shrinks (4.5), sheds pearls above the critical capillary number
 (4.6) and lengthens along its heading (5). With the heterogeneous pinning field (4.13) F0 is the
 Furmidge integral over the contact line (`pinning.contact_line_force`), whose part across the motion
-pulls the drop sideways, and pearls pinch off at defects (4.14). Merging (4.8) runs between substeps,
+pulls the drop sideways, and pearls pinch off at defects (4.14). The written trail is the film the
+contact line swept (section 6, `tracks`); the drops feel the wetted ground (`wetted`, 4.7). Merging (4.8) runs between substeps,
 where rain (4.9) lands on its own substep; drying (4.11) between frames, in
 `PhysicalSimulation.step_frame`. Every drop is independent within a
 substep, so the kernel is deterministic at any thread count. Surface frame as in `sim.state`.
@@ -359,9 +360,10 @@ def physical_step(
         if spent:  # spread into its film
             film[i] += m
             mass[i] = 0.0
-        # Trail capsules, as in the paper model: whenever the drop has moved its contact radius. Each
-        # carries the half width the contact line sweeps across the heading: the footprint's, a / sqrt(e)
-        # (an elongated drop of the same contact area is narrower across its motion; section 5, 6).
+        # Trail capsules, as in the paper model: whenever the drop has moved its contact radius (a, the
+        # wetted ground). Column SEGMENT_FIELDS carries the half width the contact line sweeps across the
+        # heading for the film: the footprint's, a / sqrt(e) (an elongated drop of the same contact area
+        # is narrower across its motion; sections 5, 6).
         lx = stamp_x[i]
         ly = stamp_y[i]
         count = segment_count[i]
