@@ -13,8 +13,8 @@ then the drop leaves a film and shrinks (4.5), sheds pearls above the critical c
 (4.6) and lengthens along its heading (5). With the heterogeneous pinning field (4.13) F0 is the
 Furmidge integral over the contact line (`pinning.contact_line_force`), whose part across the motion
 pulls the drop sideways, and pearls pinch off at defects (4.14). The written trail is the film the
-contact line swept (section 6, `tracks`); the drops feel the wetted ground (`wetted`, 4.7). Merging (4.8) runs between substeps,
-where rain (4.9) lands on its own substep; drying (4.11) between frames, in
+contact line swept (section 6, `tracks`); the drops feel the wetted ground (`wetted`, 4.7). Merging
+(4.8) runs between substeps, where rain (4.9) lands on its own substep; drying (4.11) between frames, in
 `PhysicalSimulation.step_frame`. Every drop is independent within a
 substep, so the kernel is deterministic at any thread count. Surface frame as in `sim.state`.
 """
