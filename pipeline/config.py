@@ -215,8 +215,8 @@ class TrailSection(_Section):
     pore_scattering: float = Field(0.5, gt=0, le=1)
     """porous: the grains' scattering with water in the pores over dry (water lowers the index contrast)."""
     drying_time: float | None = Field(None, gt=0, le=1e6)
-    """physical: time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11);
-    none = permanent."""
+    """physical: time constant tau in seconds of the trail drying, W *= exp(-t / tau) (model.md 4.11; a film
+    below 5% of a fresh centre's is gone, so a track narrows); none = permanent."""
 
 
 MAX_RESOLUTION = 16384
