@@ -1,7 +1,7 @@
 """droplets: water droplets running down structured surfaces, simulated and rendered with Mitsuba 3.
 
 Implements Jonsson & Hast, "Animation of Water Droplet Flow on Structured Surfaces" (SIGRAD 2002);
-see shared/docs/model.md for the model specification.
+docs/model.md in the repository is the model as implemented.
 """
 
 import os

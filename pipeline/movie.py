@@ -19,7 +19,9 @@ from .io.simframes import ShotPaths, read_manifest
 
 # Review copy: x264 at a quality a reviewer cannot tell from the PNGs (CRF 16, 'slow' preset),
 # BT.709 limited range as every player expects from yuv420p.
-H264_OPTIONS = {"crf": "16", "preset": "slow"}
+# mbtree off: with it, x264 (as PyAV 18 ships it) gave different bytes run to run for the same
+# frames (seen at 64x36: a height that is not a multiple of 16); without it, the same bytes.
+H264_OPTIONS = {"crf": "16", "preset": "slow", "x264-params": "mbtree=0"}
 # prores_ks profile 4 is 4444 (4:4:4 with a 16-bit-in-10 alpha plane).
 PRORES_PROFILE = "4"
 GIF_LONG_SIDE = 320

@@ -16,22 +16,9 @@ from av.video.reformatter import ColorRange, Colorspace
 
 from pipeline.cli import main
 from pipeline.io.images import read_exr
+from pipeline.testing.shots import tiny_shot
 
-TINY = """
-[shot]
-name = "tiny"
-frames = 3
-fps = 25
-seed = 2
-[surface]
-texture = "brick"
-size = [0.2, 0.2]
-[droplets]
-count = 6
-radius = [0.004, 0.008]
-[trail]
-resolution = 96
-"""
+TINY = tiny_shot(frames=3, fps=25)
 
 
 @pytest.fixture(scope="module")

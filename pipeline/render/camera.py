@@ -10,17 +10,13 @@ from typing import Any
 import numpy as np
 
 from ..config import Shot
-from ..geometry import surface_frame
+from ..geometry import CAMERA_FAR, CAMERA_NEAR, default_camera_distance, surface_frame
 from .plugins import scalar_transform, vec
 from .samplers import pass_count
 
-# Default-camera margin around the surface, as a fraction of its size.
-FRAME_MARGIN = 1.06
-
-
 # Mitsuba's perspective and thin-lens cameras start each ray on this plane (metres along the view
 # axis), so the `depth` AOV is the distance from there: outputs.aovs adds it back.
-NEAR_CLIP = 1e-3
+NEAR_CLIP = CAMERA_NEAR
 
 
 def look_at_matrix(origin: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
@@ -54,14 +50,8 @@ def camera_placement(shot: Shot) -> CameraPlacement:
     up = vec(cam.up) if cam.up is not None else v_axis
     if cam.position is not None:
         return CameraPlacement(vec(cam.position), target, up)
-    width_px, height_px = shot.render.resolution
-    tan_x = math.tan(math.radians(cam.fov) / 2)
-    tan_y = tan_x * height_px / width_px
-    w, h = shot.surface.size
-    if cam.framing == "fill":  # the tighter side fills the frame, a little inside the edges
-        distance = min(w / 2 / tan_x, h / 2 / tan_y) / FRAME_MARGIN
-    else:
-        distance = FRAME_MARGIN * max(w / 2 / tan_x, h / 2 / tan_y)
+    # The same distance `droplets check` bounds (geometry.py), so what it accepts renders.
+    distance = default_camera_distance(shot.surface.size, cam.fov, shot.render.resolution, cam.framing)
     return CameraPlacement(target + distance * normal, target, up)
 
 
@@ -75,7 +65,7 @@ def sensor_dict(shot: Shot) -> dict[str, Any]:
         "fov_axis": "x",
         "to_world": scalar_transform(look_at_matrix(place.origin, place.target, place.up)),
         "near_clip": NEAR_CLIP,
-        "far_clip": 1e3,
+        "far_clip": CAMERA_FAR,
         "film": {
             "type": "hdrfilm",
             "width": width,

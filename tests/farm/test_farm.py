@@ -23,25 +23,11 @@ from pipeline.cli import main, parse_frames
 from pipeline.config import InputError, load_shot
 from pipeline.io.images import partial_path, read_exr, remove_stale_partials
 from pipeline.io.simframes import ShotPaths
+from pipeline.testing.shots import tiny_shot
 
 ROOT = Path(__file__).resolve().parents[2]
 
-TINY = """
-[shot]
-name = "tiny"
-frames = 6
-seed = 2
-[surface]
-texture = "brick"
-size = [0.2, 0.2]
-[droplets]
-count = 6
-radius = [0.004, 0.008]
-[trail]
-resolution = 96
-[render]
-aovs = true
-"""
+TINY = tiny_shot(aovs=True)
 RENDER_TINY = ["--resolution", "48x27", "--spp", "2"]
 # Rain adds drops frame by frame (alive: 6, 6, 7, 17, 23, 27): a scene sized from the frames a
 # worker happens to get first would hold too few (it raised, and passed on a retry, before the

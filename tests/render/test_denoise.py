@@ -16,23 +16,11 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import InputError
 from pipeline.io.images import read_exr, read_exr_header
+from pipeline.testing.shots import tiny_shot
 
 needs_oidn = pytest.mark.skipif(importlib.util.find_spec("pyoidn") is None, reason="pyoidn is not installed")
 
-TINY = """
-[shot]
-name = "tiny"
-frames = 3
-seed = 2
-[surface]
-texture = "brick"
-size = [0.2, 0.2]
-[droplets]
-count = 6
-radius = [0.004, 0.008]
-[trail]
-resolution = 96
-"""
+TINY = tiny_shot(frames=3)
 
 RES = ["--resolution", "96x54"]
 

@@ -21,26 +21,12 @@ import pytest
 from pipeline.cli import main
 from pipeline.config import InputError
 from pipeline.io.images import read_exr
+from pipeline.testing.shots import tiny_shot
 
 ROOT = Path(__file__).resolve().parents[2]
 SHIPPED = sorted((ROOT / "scenes").glob("*.toml"))
 
-TINY = """
-[shot]
-name = "tiny"
-frames = 6
-seed = 2
-[surface]
-texture = "brick"
-size = [0.2, 0.2]
-[droplets]
-count = 6
-radius = [0.004, 0.008]
-[trail]
-resolution = 96
-[render]
-aovs = true
-"""
+TINY = tiny_shot(aovs=True)
 
 RENDER_TINY = ["--resolution", "64x36", "--spp", "4"]
 

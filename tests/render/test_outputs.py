@@ -15,21 +15,9 @@ from pipeline.config import load_shot
 from pipeline.render import outputs
 from pipeline.render.channels import AOVS, BEAUTY, aov_list, aov_slices, tensor_channels
 from pipeline.render.outputs import Channel, FrameContext, Output
+from pipeline.testing.shots import tiny_shot
 
-TINY = """
-[shot]
-name = "tiny"
-frames = 3
-seed = 2
-[surface]
-texture = "brick"
-size = [0.2, 0.2]
-[droplets]
-count = 4
-radius = [0.004, 0.008]
-[trail]
-resolution = 64
-"""
+TINY = tiny_shot(frames=3, count=4, trail_resolution=64)
 SMALL = ["--resolution", "32x18", "--spp", "2"]
 
 
