@@ -100,13 +100,17 @@ def _source_span(source: int, size: int) -> tuple[np.ndarray, np.ndarray]:
     return lo, np.minimum(lo + 1, source - 1)
 
 
-def wet_base_color(trail, albedo: np.ndarray, wet_on_albedo: np.ndarray) -> np.ndarray:
+def wet_base_color(
+    trail, albedo: np.ndarray, wet_on_albedo: np.ndarray, wet_colour: np.ndarray | None = None
+) -> np.ndarray:
     """The base colour where wet (model.md 6), per texel (so any tile of it alone gives the same
-    bytes): `trail.wet_model = "porous"` blends towards `porous_wet_albedo` by W, darker and more
-    saturated; `"film"` darkens, albedo (rows, cols, 3) x (1 - d W)."""
+    bytes): `trail.wet_model = "porous"` blends towards `porous_wet_albedo` by W (`wet_colour`:
+    that colour for these texels, when already known), darker and more saturated; `"film"`
+    darkens, albedo (rows, cols, 3) x (1 - d W)."""
     if trail.wet_model == "porous":
         albedo = np.asarray(albedo, np.float32)
-        wet_colour = porous_wet_albedo(albedo, trail.pore_scattering)
+        if wet_colour is None:
+            wet_colour = porous_wet_albedo(albedo, trail.pore_scattering)
         return albedo + (wet_colour - albedo) * wet_on_albedo[..., None]
     return albedo * (1.0 - trail.wet_darkening * wet_on_albedo)[..., None]
 
@@ -133,6 +137,9 @@ class TrailMapsCache:
         self._lock = threading.Lock()
         self._key: tuple | None = None
         self._dry: float | np.ndarray = 0.0
+        self._wet_colour: np.ndarray | None = None
+        """porous ground: `porous_wet_albedo` of the whole albedo, made once (per texel, so a tile
+        of it is what the tile alone would give)."""
         self._buffers: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray, np.ndarray]]] = []
         """(wetness it holds, flipped (roughness, base, coat)), the latest last."""
 
@@ -143,6 +150,10 @@ class TrailMapsCache:
         with self._lock:
             if self._key != key or not self._buffers:
                 self._key, self._dry = key, dry_roughness(shot, surface, wetness.shape)
+                self._wet_colour = (
+                    porous_wet_albedo(np.asarray(surface.albedo, np.float32), trail.pore_scattering)
+                    if trail.wet_model == "porous" else None
+                )
                 flipped = tuple(np.ascontiguousarray(m[::-1]) for m in trail_maps(shot, surface, wetness, self._dry))
                 self._buffers = [(wetness.copy(), flipped)]
                 return tuple(m[::-1] for m in flipped)
@@ -174,7 +185,8 @@ class TrailMapsCache:
             part = wet[rows, cols] if wet.shape == shape else resample_rows(
                 wet, shape, np.arange(rows.start, rows.stop), cols
             )
-            base[rows, cols] = wet_base_color(trail, surface.albedo[rows, cols], part)
+            colour = None if self._wet_colour is None else self._wet_colour[rows, cols]
+            base[rows, cols] = wet_base_color(trail, surface.albedo[rows, cols], part, colour)
 
 
 # Buffers the trail-maps cache keeps at most (two serve a renderer: the current frame and the next).

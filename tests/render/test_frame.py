@@ -19,8 +19,9 @@ SHAPES = [
 ]
 
 
-def shot_and_surface(source, shape, rng, dry_map: bool) -> tuple[Shot, SurfaceMaps]:
-    shot = Shot.model_validate({"trail": {"wet_darkening": 0.45, "wet_coat": 0.3, "wet_roughness": 0.05}})
+def shot_and_surface(source, shape, rng, dry_map: bool, wet_model: str = "film") -> tuple[Shot, SurfaceMaps]:
+    trail = {"wet_darkening": 0.45, "wet_coat": 0.3, "wet_roughness": 0.05, "wet_model": wet_model}
+    shot = Shot.model_validate({"trail": trail})
     albedo = rng.random((*shape, 3)).astype(np.float32)
     rough = rng.random(shape).astype(np.float32) if dry_map else None
     return shot, SurfaceMaps(albedo, np.full((*shape, 3), 0.5, np.float32), rough)
@@ -36,11 +37,12 @@ def strokes(source, rng, frames: int = 8):
         yield w
 
 
+@pytest.mark.parametrize("wet_model", ["film", "porous"])
 @pytest.mark.parametrize("dry_map", [False, True])
 @pytest.mark.parametrize(("source", "shape"), SHAPES)
-def test_the_cached_trail_maps_are_the_whole_computation_byte_for_byte(source, shape, dry_map):
+def test_the_cached_trail_maps_are_the_whole_computation_byte_for_byte(source, shape, dry_map, wet_model):
     rng = np.random.default_rng(4)
-    shot, surface = shot_and_surface(source, shape, rng, dry_map)
+    shot, surface = shot_and_surface(source, shape, rng, dry_map, wet_model)
     cache = TrailMapsCache()
     maps = list(strokes(source, rng))
     for w in maps + maps[::-1]:  # any order of frames, going back included
