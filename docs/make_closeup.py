@@ -27,7 +27,8 @@ shot = parse_shot(
         "droplets": {"count": 0, "contact_angle": 70},
         "trail": {"resolution": 256, "wet_darkening": 0.45, "wet_coat": 0.08, "wet_roughness": 0.5,
                   "dry_roughness": 0.7},
-        "render": {"resolution": [960, 540], "droplet_geometry": "caps", "sampler": "independent"},  # one mi.render at 128 spp
+        # One mi.render at 128 spp: the independent sampler takes any count (multijitter rounds it).
+        "render": {"resolution": [960, 540], "droplet_geometry": "caps", "sampler": "independent"},
         "camera": {"framing": "fill"},
         "shot": {"seed": 7},
     },
