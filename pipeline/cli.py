@@ -221,6 +221,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
         from .bench.noise import bench_noise
 
         bench_noise()
+    if args.what == "wet":
+        from .bench.wet import bench_wet
+
+        bench_wet()
     if args.what == "tests":
         from .testing.refcases import bench_image_suite
 
@@ -575,10 +579,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="print performance figures")
     p.add_argument(
-        "what", choices=["sim", "render", "farm", "noise", "tests"],
+        "what", choices=["sim", "render", "farm", "noise", "wet", "tests"],
         help="sim: droplet-substeps per second; render: per-frame overheads and droplet scaling; "
         "farm: the same frames in a plain loop and on 1 and 2 Dask workers; "
         "noise: RMSE against time per sampler (default and window shots); "
+        "wet: wet against dry ground on the same frame (luminance, saturation); "
         "tests: wall time of the image-comparison suite",
     )
     p.set_defaults(func=cmd_bench)
