@@ -15,6 +15,7 @@ import numpy as np
 
 from .geometries.base import DROPS_MESH_ID
 from .geometries.spheres import DROP_PREFIX
+from .integrators import stratified_primary_rays
 from .pane import BACKGROUND_ID
 from .scene import SURFACE_ID
 
@@ -89,12 +90,7 @@ def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSA
         raise ValueError("the ID pass needs a JIT variant (llvm or cuda), not scalar")
     sensor = scene.sensors()[0]
     width, height = (int(x) for x in sensor.film().crop_size())
-    idx = dr.arange(mi.UInt32, width * height * n * n)
-    sub = idx % (n * n)
-    pixel = idx // (n * n)
-    px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
-    py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
-    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
+    ray = stratified_primary_rays(sensor, n)
     # The preliminary intersection (distance, shape, triangle) is all the pass needs: a full
     # SurfaceInteraction per sample would hold ~40 floats (2 GB at 1280x720 x 16 samples).
     hit = scene.ray_intersect_preliminary(ray, coherent=True)

@@ -189,6 +189,19 @@ def register() -> str:
     return NAME
 
 
+def stratified_primary_rays(sensor, n: int):
+    """The camera rays of n x n strata centres in every pixel (lens centre, time 0), pixel-major:
+    sample s of pixel p is lane p * n^2 + s, row by row within the pixel. JIT variants only."""
+    width, height = (int(x) for x in sensor.film().crop_size())
+    idx = dr.arange(mi.UInt32, width * height * n * n)
+    sub = idx % (n * n)
+    pixel = idx // (n * n)
+    px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
+    py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
+    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
+    return ray
+
+
 def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
     """(H, W) fraction of each pixel's n x n stratified primary rays whose first hit is a droplet."""
     sensor = scene.sensors()[0]
@@ -206,12 +219,7 @@ def droplet_coverage(scene: mi.Scene, subsamples: int = 2) -> np.ndarray:
                 if si.is_valid() and si.shape.id() != SURFACE_ID:
                     mask[y, x] = float(mi.has_flag(si.bsdf(ray).flags(), mi.BSDFFlags.DeltaTransmission))
         return mask
-    idx = dr.arange(mi.UInt32, width * height * n * n)
-    sub = idx % (n * n)
-    pixel = idx // (n * n)
-    px = mi.Float(pixel % width) + (mi.Float(sub % n) + 0.5) / n
-    py = mi.Float(pixel // width) + (mi.Float(sub // n) + 0.5) / n
-    ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(px / width, py / height), mi.Point2f(0.5))
+    ray = stratified_primary_rays(sensor, n)
     si = scene.ray_intersect(ray)
     surface = next((mi.ShapePtr(shape) for shape in scene.shapes() if shape.id() == SURFACE_ID), None)
     hits = np.array(dr.select(_is_droplet(si, ray, surface), 1.0, 0.0), dtype=np.float32)

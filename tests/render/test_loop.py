@@ -31,6 +31,20 @@ TINY = tiny_shot(aovs=True)
 RENDER_TINY = ["--resolution", "64x36", "--spp", "4"]
 
 
+def twice_then_on_one_thread(renderer, frame: int) -> list:
+    """Frame `frame` rendered twice on drjit's threads, then once on a single thread."""
+    import drjit as dr
+
+    threads = dr.thread_count()
+    images = [renderer.render_frame(frame), renderer.render_frame(frame)]
+    dr.set_thread_count(1)
+    try:
+        images.append(renderer.render_frame(frame))
+    finally:
+        dr.set_thread_count(threads)
+    return images
+
+
 def write_shot(tmp_path: Path, text: str = TINY, name: str = "tiny.toml") -> Path:
     path = tmp_path / name
     path.write_text(text)
@@ -344,12 +358,7 @@ def test_one_drjit_thread_and_the_default_render_the_same_bytes(tmp_path, render
     threads = dr.thread_count()
     if threads < 2:
         pytest.skip("drjit runs on one thread here")
-    images = [renderer.render_frame(2), renderer.render_frame(2)]
-    dr.set_thread_count(1)
-    try:
-        images.append(renderer.render_frame(2))
-    finally:
-        dr.set_thread_count(threads)
+    images = twice_then_on_one_thread(renderer, 2)
     assert images[0].shape == (resolution[1], resolution[0], 11)
     assert images[0].tobytes() == images[1].tobytes() == images[2].tobytes()
 
@@ -406,7 +415,6 @@ def test_every_sampler_renders_the_same_bytes_on_one_thread_and_in_passes(tmp_pa
     """24 spp at 96x54: passes the sampler takes as they are (16 + 4 + 4, or 4 x 6 for orthogonal),
     byte-identical on one drjit thread and the default; a tiny pass limit splits them further,
     again the same bytes every time, and the same picture up to noise."""
-    import drjit as dr
 
     if not render_variant.startswith("llvm"):
         pytest.skip("drjit's thread count is the LLVM backend's")
@@ -414,13 +422,7 @@ def test_every_sampler_renders_the_same_bytes_on_one_thread_and_in_passes(tmp_pa
     kinds = {"independent": "Independent", "stratified": "Stratified", "multijitter": "Multijitter",
              "orthogonal": "Orthogonal", "ldsampler": "LowDiscrepancy"}
     assert str(renderer.scene.sensors()[0].sampler()).startswith(kinds[sampler])
-    threads = dr.thread_count()
-    images = [renderer.render_frame(2), renderer.render_frame(2)]
-    dr.set_thread_count(1)
-    try:
-        images.append(renderer.render_frame(2))
-    finally:
-        dr.set_thread_count(threads)
+    images = twice_then_on_one_thread(renderer, 2)
     assert images[0].tobytes() == images[1].tobytes() == images[2].tobytes()
     renderer.pass_limit = 96 * 54 * 4
     split = renderer.render_frame(2)
