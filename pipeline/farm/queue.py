@@ -17,7 +17,7 @@ from typing import Any
 
 from ..config import Shot
 from ..io.simframes import ShotPaths
-from ..render.loop import frame_is_current, frame_keys
+from ..render.loop import frame_keys, frames_to_render
 from ..render.plan import render_plan
 from .report import RunReport, new_run, report_path
 from .worker import FrameTask, versions
@@ -66,10 +66,6 @@ class QueueResult:
         return [(r.job.shot.shot.name, f, e) for r in self.jobs for f, e in sorted(r.failed.items())]
 
 
-def _current(path: Path, keys) -> bool:
-    return path.exists() and frame_is_current(path, keys)  # a missing frame: no read, no EXR noise
-
-
 def chunks(frames: Sequence[int], size: int) -> list[tuple[int, ...]]:
     return [tuple(frames[i : i + size]) for i in range(0, len(frames), size)]
 
@@ -92,9 +88,7 @@ def run_queue(
         plan = render_plan(job.shot, job.sim)  # made (and saved) once, here: workers only read it
         keys = frame_keys(job.shot, job.sim, plan)
         name = job.shot.shot.name
-        todo = [f for f in job.frames if overwrite or not _current(job.out.frame(name, f), keys)]
-        result.skipped = [f for f in job.frames if f not in todo]
-        result.stale = [f for f in todo if not overwrite and job.out.frame(name, f).exists()]
+        todo = frames_to_render(job.shot, job.out, job.frames, keys, overwrite, result)
         report = RunReport(
             report_path(job.out, name), name, keys.render, keys.simulation,
             new_run(job.frames_text, runner.name), versions(),

@@ -116,12 +116,13 @@ def render_task(task: FrameTask) -> list[dict[str, Any]]:
     The frames go through one `render_shot` call, so reading the next frame and writing the last
     overlap the render as in a local loop; if that raises, the frames not yet on disk are tried
     one by one, so the error is the failing frame's and the others still render."""
-    from ..render.loop import frame_keys, render_shot
+    from ..render.loop import frame_is_current, frame_keys, render_shot
 
     sim, out = ShotPaths(Path(task.sim)), ShotPaths(Path(task.out))
     keys = frame_keys(task.shot, sim, task.plan)
     if len(task.frames) > 1 and not any(_injected(f) for f in task.frames):
-        on_disk = set() if task.overwrite else {f for f in task.frames if _current(out, task, f, keys)}
+        name = task.shot.shot.name
+        on_disk = set() if task.overwrite else {f for f in task.frames if frame_is_current(out.frame(name, f), keys)}
         started, cpu = time.perf_counter(), time.process_time()
         try:
             result = render_shot(
@@ -138,13 +139,6 @@ def render_task(task: FrameTask) -> list[dict[str, Any]]:
         spent = (time.perf_counter() - started, time.process_time() - cpu)
         return _chunk_records(task, result, spent)
     return [_render_one(task, frame, keys) for frame in task.frames]
-
-
-def _current(out: ShotPaths, task: FrameTask, frame: int, keys) -> bool:
-    from ..render.loop import frame_is_current
-
-    path = out.frame(task.shot.shot.name, frame)
-    return path.exists() and frame_is_current(path, keys)
 
 
 def _record(task: FrameTask, frame: int) -> dict[str, Any]:
