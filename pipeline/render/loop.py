@@ -369,7 +369,9 @@ def render_shot(
     plan = renderer.plan if renderer is not None else render_plan(shot, sim)
     keys = frame_keys(shot, sim, plan)
     todo = frames_to_render(shot, paths, frames, keys, overwrite, result)
-    _remove_stale_partials(paths)
+    # A killed render leaves its temporary files: only dead processes' of this host are dropped,
+    # never a peer's (farm workers and other renders write into the same folder).
+    remove_stale_partials(paths.frames)
     outputs = enabled_outputs(shot)
     if todo:
         for output in outputs:  # a missing library: one line before any bar or frame
@@ -451,9 +453,3 @@ def _checked(output, shot: Shot, computed: dict[str, np.ndarray]) -> dict[str, n
     if got != declared:
         raise ValueError(f"output {output.name!r} computed {got}, declared {declared}")
     return computed
-
-
-def _remove_stale_partials(paths: ShotPaths) -> None:
-    """A killed render leaves its temporary file behind: drop those of dead processes of this host
-    only, never a peer's (farm workers and other renders write into the same folder)."""
-    remove_stale_partials(paths.frames)
