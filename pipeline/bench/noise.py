@@ -46,15 +46,17 @@ def reference(shot, sim: ShotPaths, frame: int, variant: str, spp: int = REFEREN
     """(mean RGB (H, W, 3) float64, its own MSE): `independent` at `spp` in two halves of other
     seeds than any measured render; cached under the reference shot's render key."""
     from ..render.loop import ShotRenderer, frame_keys
+    from ..render.plan import render_plan
 
     ref_shot = shot.with_overrides("render", sampler="independent", spp=spp, denoise=False, clamp=None)
-    key = frame_keys(ref_shot, sim).render
+    plan = render_plan(ref_shot, sim)
+    key = frame_keys(ref_shot, sim, plan).render
     path = cache_dir() / f"{shot.shot.name}-{key}-{frame:04d}.npz"
     if path.exists():
         data = np.load(path)
         a, b = data["a"], data["b"]
     else:
-        renderer = ShotRenderer(ref_shot, sim, [frame], variant)
+        renderer = ShotRenderer(ref_shot, sim, [frame], variant, plan=plan)
         start = time.perf_counter()
         a, b = (renderer.render_frame(frame, spp=spp // 2, seed=s)[..., :3].astype(np.float64) for s in (501, 502))
         print(f"  reference: {spp} spp in {time.perf_counter() - start:.0f} s, cached in {path}")

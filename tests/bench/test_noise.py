@@ -33,3 +33,16 @@ def test_the_reference_noise_comes_out_of_the_rmse():
     assert ref_mse == pytest.approx(0.02**2, rel=0.05)
     assert _rmse(image, ref, ref_mse) == pytest.approx(0.05, rel=0.02)
     assert _rmse(image, ref, 0.0) == pytest.approx(math.hypot(0.05, 0.02), rel=0.02)  # uncorrected: too high
+
+
+@pytest.mark.slow
+def test_the_bench_runs_end_to_end_on_a_tiny_frame(capsys):
+    """The whole bench at a toy size (the paper model's sine shot, 16x9, few spp): it builds its
+    reference and measures each sampler, so a changed render API cannot break it unseen."""
+    from pipeline.bench.noise import bench_noise
+
+    summary = bench_noise(
+        shots=("sine",), resolution=(16, 9), spp_levels=(4, 16), samplers=("multijitter",), ref_spp=64
+    )
+    assert set(summary) == {"sine"}
+    assert "sine, frame" in capsys.readouterr().out
