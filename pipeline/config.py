@@ -211,7 +211,12 @@ class TrailSection(_Section):
     Jensen et al. 1999: darker and more saturated; wet_darkening is not used)."""
     pane_film: float = Field(2e-5, ge=0, le=1e-3)
     """pane: thickness, metres, of the water film where fully wet (its slopes bend the reflections at a
-    track's edges; wet glass reflects less: air|water|glass instead of air|glass); 0 = no film."""
+    track's edges and slightly bend what shows through, render/wetglass.py; wet glass reflects less:
+    air|water|glass instead of air|glass); 0 = no film (plain glass)."""
+    pane_breakup: UnitInterval = 0.5
+    """pane: film thickness, as a fraction of a fresh track's centre, below which the film breaks up and
+    draws back onto the most wettable spots of the pinning field (lowest receding angle, model.md 6):
+    the residue along a track; 0 = an even film that never breaks up. Render only."""
     pore_scattering: float = Field(0.5, gt=0, le=1)
     """porous: the grains' scattering with water in the pores over dry (water lowers the index contrast)."""
     drying_time: float | None = Field(None, gt=0, le=1e6)
@@ -504,6 +509,9 @@ class Shot(_Section):
         # Frames only add to the end and the name only labels: neither changes a simulated frame.
         data["shot"] = {k: v for k, v in data["shot"].items() if k not in ("name", "frames")}
         data["surface"] = {k: v for k, v in data["surface"].items() if k not in _RENDER_SURFACE_KEYS}
+        data["trail"] = {k: v for k, v in data["trail"].items() if k not in _RENDER_TRAIL_KEYS}
+        if self.surface.material == "pane":  # a pane's simulation also writes sim/wettability.exr
+            data["pane"] = True
         data["version"] = SIMULATION_VERSION
         tex = self.texture_path()
         if tex is not None:
@@ -532,6 +540,8 @@ class Shot(_Section):
         if self.render.aovs:  # Z became planar (was the ray distance): such frames render again
             data["depth"] = "planar"
         data["surface"] = {k: dumped["surface"][k] for k in _RENDER_SURFACE_KEYS}
+        if self.surface.material == "pane":  # hashed only where read, so other shots keep their key
+            data["trail"] = {k: dumped["trail"][k] for k in _RENDER_TRAIL_KEYS}
         data["simulation_key"] = simulation_key
         data["version"] = RENDER_VERSION
         if self.light.envmap:
@@ -556,6 +566,8 @@ _RENDER_KEYS_HASHED_WHEN_ON = ("motion_vectors", "cryptomatte", "ray_depth")
 _SIMULATION_SECTIONS = ("shot", "surface", "droplets", "physics", "rain", "trail")
 # Surface keys only the render reads: in the render key, not the simulation's.
 _RENDER_SURFACE_KEYS = ("material", "pane_ior")
+# Trail keys only the render reads (a pane's residue): in a pane's render key, not the simulation's.
+_RENDER_TRAIL_KEYS = ("pane_breakup",)
 
 
 def _sha256_or_none(path: Path) -> str | None:

@@ -87,6 +87,10 @@ class ShotPaths:
         return self.sim / "roughness.exr"
 
     @property
+    def wettability(self) -> Path:
+        return self.sim / "wettability.exr"
+
+    @property
     def manifest(self) -> Path:
         return self.sim / "manifest.json"
 
@@ -134,6 +138,9 @@ class SurfaceMaps:
     """Encoded tangent-space normal map (n_ts + 1) / 2, float32 (H, W, 3), +x = +u, +y = +v."""
     roughness: np.ndarray | None = None
     """Dry roughness (alpha) map, float32 (H, W), from surface.roughness_map; None: trail.dry_roughness."""
+    wettability: np.ndarray | None = None
+    """Panes: the pinning field's cos(theta_r) in standard deviations from its mean, float32 (H', W'),
+    its own resolution (sim/wettability.exr; model.md 4.13, 6); None: no field (or not a pane)."""
 
 
 def write_surface_maps(paths: ShotPaths, maps: SurfaceMaps) -> None:
@@ -145,6 +152,16 @@ def write_surface_maps(paths: ShotPaths, maps: SurfaceMaps) -> None:
         write_exr(paths.roughness, {"Y": maps.roughness.astype(np.float32)}, {"encoding": "roughness alpha"})
     else:
         paths.roughness.unlink(missing_ok=True)  # a stale map of an earlier simulation must not be read
+
+
+def write_wettability(paths: ShotPaths, z: np.ndarray | None) -> None:
+    """A pane's receding-angle field, cos(theta_r) standardised (model.md 4.13), as one float channel
+    'Y' once per shot; None removes a stale one (a simulation without the field)."""
+    if z is None:
+        paths.wettability.unlink(missing_ok=True)
+        return
+    write_exr(paths.wettability, {"Y": np.asarray(z, np.float32)},
+              {"encoding": "(cos theta_r - mean) / sd, row 0 = v = 1"})
 
 
 def read_surface_maps(paths: ShotPaths) -> SurfaceMaps:
@@ -159,6 +176,11 @@ def read_surface_maps(paths: ShotPaths) -> SurfaceMaps:
             maps["roughness"] = read_exr(paths.roughness)[0]["Y"]
         except Exception as exc:
             raise _damaged(paths.roughness, exc) from None
+    if paths.wettability.exists():
+        try:
+            maps["wettability"] = read_exr(paths.wettability)[0]["Y"]
+        except Exception as exc:
+            raise _damaged(paths.wettability, exc) from None
     return SurfaceMaps(**maps)
 
 

@@ -49,9 +49,8 @@ class FrameData:
     spec_tint: np.ndarray | None = None
     """porous ground: the base specular's tint by the base colour, W (rows, cols); None elsewhere."""
     film: np.ndarray | None = None
-    """pane: where the glass is wet, W (rows, cols), the blend weight of the wet glass; None elsewhere."""
-    film_normals: np.ndarray | None = None
-    """pane: encoded tangent-space normals (rows, cols, 3) of the water film's surface (pane_film_normals)."""
+    """pane: the water film (rows, cols, 3) = (coverage, dh/du, dh/dv) the wetglass BSDF reads
+    (pane_film_map); None elsewhere."""
 
 
 def resample_to(wetness: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
@@ -279,7 +278,7 @@ def frame_data(
         # Under water the grains' own (white) reflection is index-matched away; what the base lobe
         # still sends back is light from inside, coloured like the ground: tint it where wet.
         spec_tint=np.clip(wetness, 0.0, 1.0).astype(np.float32) if shot.trail.wet_model == "porous" else None,
-        **_pane_film(shot, wetness),
+        film=_pane_film(shot, surface, wetness),
     )
 
 
@@ -290,36 +289,65 @@ def roughness_map(wetness: np.ndarray, dry_roughness: float | np.ndarray, wet_ro
     return (dry_roughness + (wet_roughness - dry_roughness) * w).astype(np.float32)
 
 
-def _pane_film(shot: Shot, wetness: np.ndarray) -> dict[str, np.ndarray]:
+def _pane_film(shot: Shot, surface: SurfaceMaps, wetness: np.ndarray) -> np.ndarray | None:
     if shot.surface.material != "pane" or shot.trail.pane_film <= 0:
-        return {}
-    w = np.clip(wetness, 0.0, 1.0).astype(np.float32)
-    return {"film": w, "film_normals": pane_film_normals(w, shot.surface.size, shot.trail.pane_film)}
+        return None
+    field = getattr(surface, "wettability", None)
+    if field is not None:
+        field = resample_to(np.asarray(field, np.float32), wetness.shape)
+    film = residue_film(wetness, field, shot.trail.pane_breakup)
+    return pane_film_map(film, shot.surface.size, shot.trail.pane_film)
 
 
-def pane_film_normals(wetness: np.ndarray, size: tuple[float, float], thickness: float) -> np.ndarray:
-    """Encoded normals (n_ts + 1) / 2 of a water film of height thickness * W on a pane (model.md 2's
-    tangent frame: +x = +u, +y = +v, row 0 = v = 1): thinner at a track's edges, so there its surface
-    slopes and bends what the glass reflects."""
-    h = thickness * np.asarray(wetness, np.float64)
+# A film thinner than this fraction of a fresh track's centre covers its texel only in part (the
+# simulation's drying floor, model.md 4.11, is 5%): the coverage ramps to zero below it.
+FILM_COVER = 0.05
+# The covered fraction of a broken film falls as the square of the water left, (W / breakup)^2: the
+# film draws back faster than it evaporates, so its deposits stand higher as they shrink (beads
+# about five film thicknesses tall at the drying floor) before they go.
+BREAKUP_EXPONENT = 2.0
+# Covered fractions are kept within this of 0 and 1, where the normal quantile is infinite.
+_PHI_EPS = 1e-9
+
+
+def residue_film(wetness: np.ndarray, wettability: np.ndarray | None, breakup: float) -> np.ndarray:
+    """The film's thickness over a fresh track's centre (rows, cols), float64 (model.md 6, residue).
+
+    At or above `breakup` the film is even, W. Thinner, it breaks up and draws back onto the most
+    wettable ground, where the receding contact line holds: z = (cos theta_r - mean) / sd of the
+    simulation's pinning field (4.13, the same field the drops feel), resampled to the wetness map.
+    It covers the fraction phi = (W / breakup)^2 of the ground, the spots with z > z* = Phi^-1(1 - phi)
+    (the field is Gaussian of unit variance), as deposits of thickness W (z - z*) / E[(Z - z*)+],
+    so the water per area is kept in the mean: E[(Z - z*)+] = pdf(z*) - z* phi. As W dries to the
+    floor the deposits shrink onto the strongest spots and then go. Without a field or with
+    breakup = 0 the film stays even."""
+    w = np.clip(np.asarray(wetness, np.float64), 0.0, 1.0)
+    if wettability is None or breakup <= 0:
+        return w
+    from scipy.special import ndtri
+
+    thin = (w > 0) & (w < breakup)
+    if not thin.any():
+        return w
+    wt = w[thin]
+    phi = np.clip((wt / breakup) ** BREAKUP_EXPONENT, _PHI_EPS, 1.0 - _PHI_EPS)
+    z_star = ndtri(1.0 - phi)
+    excess = np.exp(-0.5 * z_star * z_star) / np.sqrt(2.0 * np.pi) - z_star * phi
+    out = w.copy()
+    out[thin] = wt * np.maximum(np.asarray(wettability, np.float64)[thin] - z_star, 0.0) / excess
+    return out
+
+
+def pane_film_map(film: np.ndarray, size: tuple[float, float], thickness: float) -> np.ndarray:
+    """(coverage, dh/du, dh/dv) (rows, cols, 3) float32 of a water film of height thickness x `film`
+    on a pane (model.md 2's tangent frame: +u, +v, row 0 = v = 1): coverage min(1, film / FILM_COVER),
+    the slopes in metres per metre (what render/wetglass.py tilts the film's top by)."""
+    h = thickness * np.asarray(film, np.float64)
     rows, cols = h.shape
     dh_dy_rows, dh_dx = np.gradient(h, size[1] / rows, size[0] / cols)
-    dh_dy = -dh_dy_rows  # rows run down the surface (towards v = 0)
-    n = np.stack([-dh_dx, -dh_dy, np.ones_like(h)], axis=-1)
-    n /= np.linalg.norm(n, axis=-1, keepdims=True)
-    return ((n + 1.0) / 2.0).astype(np.float32)
-
-
-def wet_pane_ior(glass_ior: float, water_ior: float = 1.333) -> float:
-    """The index of a thin dielectric slab whose reflectance equals that of wet glass (air|water|glass|air,
-    incoherent: R_aw + R_wg + R_ga, a thin film has no absorption) — its slab reflectance 2R / (1 + R)."""
-    def fresnel0(n1: float, n2: float) -> float:
-        return ((n2 - n1) / (n2 + n1)) ** 2
-
-    total = fresnel0(1.0, water_ior) + fresnel0(water_ior, glass_ior) + fresnel0(glass_ior, 1.0)
-    face = total / (2.0 - total)  # solve 2R / (1 + R) = total
-    root = face**0.5
-    return (1.0 + root) / (1.0 - root)
+    cover = np.clip(np.asarray(film, np.float64) / FILM_COVER, 0.0, 1.0)
+    # Rows run down the surface (towards v = 0): the slope along +v is minus the slope along rows.
+    return np.stack([cover, dh_dx, -dh_dy_rows], axis=-1).astype(np.float32)
 
 
 # Water's hemispherical (diffuse) reflectance from outside, and from inside by Lekner & Dorf's

@@ -1,5 +1,6 @@
-"""A glass pane (surface.material = "pane") and the backplate seen through it: thin dielectric
-glass, under the surface's normal map when it has relief, and an emitting image behind it."""
+"""A glass pane (surface.material = "pane") and the backplate seen through it: thin glass (dry:
+`thindielectric`; with a water film: `wetglass`, render/wetglass.py), under the surface's normal map
+when it has relief, and an emitting image behind it (model.md 8)."""
 
 from __future__ import annotations
 
@@ -13,8 +14,9 @@ from ..geometry import surface_frame
 from ..io.images import read_image
 from ..io.simframes import SurfaceMaps
 from .camera import camera_placement
-from .frame import FrameData, wet_pane_ior
+from .frame import FrameData
 from .plugins import AIR_IOR, bitmap, scalar_transform, vec
+from .wetglass import register as register_wetglass
 
 BACKGROUND_ID = "background"
 # The default backplate overfills the view through the pane by this factor (thin-lens blur and
@@ -23,24 +25,31 @@ BACKGROUND_MARGIN = 1.25
 
 
 def pane_bsdf(shot: Shot, surface: SurfaceMaps, first: FrameData | None = None) -> dict[str, Any]:
-    """A thin glass sheet: Mitsuba's `thindielectric` (both faces, straight-through transmission,
-    the multiply reflected Fresnel of a slab), under `normalmap` when the surface has relief, so
-    patterned glass shows its pattern in the reflections. Where the trail map is wet (trail.pane_film)
-    it blends to wet glass: the reflectance of air|water|glass (frame.wet_pane_ior) under the film's
-    own surface normals, so a runner's track shows in the reflections."""
+    """The pane's BSDF. With a water film (trail.pane_film > 0 and a frame): one `wetglass` over the
+    whole pane, dry glass where the film's coverage is 0, its film texture (coverage, dh/du, dh/dv)
+    swapped per frame (update.film_key). One BSDF rather than a blend of dry and wet glass: the
+    film's lobes and the dry glass's are weighed in one choice by their energies, so no extra random
+    choice between two BSDFs, and where the film is zero it is the dry glass. Without a film: Mitsuba's
+    `thindielectric` (both faces, straight-through transmission, the multiply reflected Fresnel of
+    a slab). Under `normalmap` when the surface has relief (patterned glass): the film then lies on
+    the relief, its slopes taken in the relief's frame."""
     glass: dict[str, Any] = {"type": "thindielectric", "int_ior": shot.surface.pane_ior, "ext_ior": AIR_IOR}
-    encoded = np.asarray(surface.normal_map)
-    if not np.allclose(encoded[..., :2], 0.5, atol=1e-4):  # relief: patterned glass
-        glass = {"type": "normalmap", "normalmap": bitmap(encoded, raw=True), "bsdf": glass}
-    if first is None or first.film is None:
-        return glass
-    wet = {"type": "thindielectric", "int_ior": wet_pane_ior(shot.surface.pane_ior), "ext_ior": AIR_IOR}
-    return {
-        "type": "blendbsdf",
-        "weight": bitmap(first.film, raw=True),
-        "bsdf_0": glass,
-        "bsdf_1": {"type": "normalmap", "normalmap": bitmap(first.film_normals, raw=True), "bsdf": wet},
-    }
+    if first is not None and first.film is not None:
+        glass = {
+            "type": register_wetglass(),
+            "int_ior": shot.surface.pane_ior,
+            "ext_ior": AIR_IOR,
+            "water_ior": shot.droplets.ior,
+            "film": bitmap(first.film, raw=True),
+        }
+    if has_relief(surface):
+        glass = {"type": "normalmap", "normalmap": bitmap(np.asarray(surface.normal_map), raw=True), "bsdf": glass}
+    return glass
+
+
+def has_relief(surface: SurfaceMaps) -> bool:
+    """The surface's normal map is not flat (patterned glass): the pane's BSDF sits under `normalmap`."""
+    return not np.allclose(np.asarray(surface.normal_map)[..., :2], 0.5, atol=1e-4)
 
 
 def background_matrix(shot: Shot, aspect: float) -> np.ndarray:

@@ -1,8 +1,8 @@
 """Per-frame in-place updates of one loaded scene (platform.md: never reload per frame).
 
 `FrameUpdater` moves the drop pool (through the shot's geometry, `geometries`) and swaps the
-trail-driven roughness, base-colour and coat data through `mi.traverse` / `params.update()`:
-data, not code, so nothing recompiles after frame 1. An update is staged in numpy first
+trail-driven roughness, base-colour and coat data (a pane: its water film's) through `mi.traverse` /
+`params.update()`: data, not code, so nothing recompiles after frame 1. An update is staged in numpy first
 (`stage`, which the renderer runs on its I/O thread while the previous frame renders), then
 applied to the scene (`apply`).
 """
@@ -26,8 +26,10 @@ ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
 BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
 COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; only when trail.wet_coat > 0
 TINT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.spec_tint.data"  # porous ground only (trail.wet_model)
-FILM_KEY = f"{SURFACE_ID}.bsdf.weight.data"  # pane: where the glass is wet (trail.pane_film)
-FILM_NORMALS_KEY = f"{SURFACE_ID}.bsdf.bsdf_1.normalmap.data"
+# pane: the water film's (coverage, dh/du, dh/dv) of the wetglass BSDF (trail.pane_film), directly
+# on the surface or under the normal map of patterned glass.
+FILM_KEY = f"{SURFACE_ID}.bsdf.film.data"
+FILM_KEY_RELIEF = f"{SURFACE_ID}.bsdf.nested_bsdf.film.data"
 
 
 @dataclass(frozen=True)
@@ -52,9 +54,13 @@ class FrameUpdater:
         coat = (COAT_KEY,) if self.coat else ()
         # A pane (thin glass) has no roughness, base colour or coat: those keys are skipped there.
         tint = (TINT_KEY,) if shot.trail.wet_model == "porous" else ()
-        film = (FILM_KEY, FILM_NORMALS_KEY) if shot.surface.material == "pane" and shot.trail.pane_film > 0 else ()
+        wet_pane = shot.surface.material == "pane" and shot.trail.pane_film > 0
+        film = (FILM_KEY, FILM_KEY_RELIEF) if wet_pane else ()
         surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *tint, *film)
         self.surface_keys = {k for k in surface_keys if k in self.params}
+        self.film_key = next((k for k in film if k in self.params), None)
+        if wet_pane and self.film_key is None:
+            raise KeyError(f"scene has no parameter {FILM_KEY!r} (a wet pane's film)")
         required = surface_keys if shot.surface.material == "opaque" else ()
         for key in required:
             if key not in self.params:
@@ -75,9 +81,8 @@ class FrameUpdater:
             maps[BASE_COLOR_KEY] = to_mitsuba_rows(frame.base_color)
         if COAT_KEY in self.surface_keys and frame.coat is not None:
             maps[COAT_KEY] = to_mitsuba_rows(frame.coat)
-        if FILM_KEY in self.surface_keys and frame.film is not None:
-            maps[FILM_KEY] = to_mitsuba_rows(frame.film)
-            maps[FILM_NORMALS_KEY] = to_mitsuba_rows(frame.film_normals)
+        if self.film_key is not None and frame.film is not None:
+            maps[self.film_key] = to_mitsuba_rows(frame.film)
         if TINT_KEY in self.surface_keys and frame.spec_tint is not None:
             maps[TINT_KEY] = to_mitsuba_rows(frame.spec_tint)
         return Staged(self._pool.stage(frame), maps)

@@ -61,6 +61,11 @@ class ModelSimulation:
         self._normals = np.ascontiguousarray(surface.normals)
         self.retired = None
 
+    def wettability(self) -> np.ndarray | None:
+        """The receding contact angle's field as (cos theta_r - mean) / sd (rows, cols, row 0 = v = 1),
+        what a pane's residue settles on (model.md 4.13, 6); None for a model without one."""
+        return None
+
     @property
     def time(self) -> float:
         return (self.frame - 1) / self.shot.shot.fps

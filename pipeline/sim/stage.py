@@ -22,6 +22,7 @@ from ..io.simframes import (
     write_droplets,
     write_manifest,
     write_surface_maps,
+    write_wettability,
     write_trail,
 )
 from .models import simulation_class
@@ -59,6 +60,9 @@ def simulate_shot(
     surface = build_surface(shot.surface, seed=shot.shot.seed)
     write_surface_maps(paths, surface.maps())
     sim = make_simulation(shot, surface)
+    # A pane's film breaks up onto the field's wettable spots (model.md 6): the render needs the field.
+    if shot.surface.material == "pane":
+        write_wettability(paths, sim.wettability())
     start = time.perf_counter()
     work = 0
     max_live = 0

@@ -154,12 +154,11 @@ def test_pane_scene_has_glass_and_a_backplate_behind_it(render_variant, pane_cas
     s = pane_case
     first = frame_data(s.shot, s.surface, s.droplets, s.wetness)
     desc = scene_dict(s.shot, s.surface, first, pool_size=1, aovs=False)
-    bsdf = desc[SURFACE_ID]["bsdf"]  # dry glass blended to wet glass by the trail map (trail.pane_film)
-    assert bsdf["type"] == "blendbsdf"
-    assert bsdf["bsdf_0"] == {"type": "thindielectric", "int_ior": 1.5, "ext_ior": pytest.approx(1.000277)}
+    bsdf = desc[SURFACE_ID]["bsdf"]  # one wet-glass BSDF, dry where the film is not (trail.pane_film)
+    assert bsdf["type"] == "wetglass" and bsdf["int_ior"] == 1.5 and bsdf["water_ior"] == s.shot.droplets.ior
     off = s.shot.with_overrides("trail", pane_film=0.0)
     desc_off = scene_dict(off, s.surface, frame_data(off, s.surface, s.droplets, s.wetness), pool_size=1, aovs=False)
-    assert desc_off[SURFACE_ID]["bsdf"] == bsdf["bsdf_0"]
+    assert desc_off[SURFACE_ID]["bsdf"] == {"type": "thindielectric", "int_ior": 1.5, "ext_ior": pytest.approx(1.000277)}
     plate = np.array(desc[BACKGROUND_ID]["to_world"].matrix, dtype=float)
     normal = np.asarray(surface_frame(s.shot.surface.tilt)[2])
     assert plate[:3, 3] @ normal == pytest.approx(-3.0, abs=1e-4)  # 3 m behind, away from the camera
@@ -175,8 +174,7 @@ def test_patterned_pane_wraps_the_glass_in_the_normal_map(render_variant):
     s = scene_of(_shot(surface={"texture": "patterned_glass", "bump_height": 0.001}))
     first = frame_data(s.shot, s.surface, s.droplets, s.wetness)
     bsdf = scene_dict(s.shot, s.surface, first, pool_size=0, aovs=False)[SURFACE_ID]["bsdf"]
-    glass = bsdf["bsdf_0"]  # the dry part of the wet/dry blend
-    assert glass["type"] == "normalmap" and glass["bsdf"]["type"] == "thindielectric"
+    assert bsdf["type"] == "normalmap" and bsdf["bsdf"]["type"] == "wetglass"  # the film lies on the relief
 
 
 def test_frame_updater_runs_on_a_pane(render_variant, pane_case):
@@ -184,14 +182,14 @@ def test_frame_updater_runs_on_a_pane(render_variant, pane_case):
 
     from pipeline.render.frame import frame_data
     from pipeline.render.scene import scene_dict
-    from pipeline.render.update import FILM_KEY, FILM_NORMALS_KEY, FrameUpdater
+    from pipeline.render.update import FILM_KEY, FrameUpdater
 
     s = pane_case
     first = frame_data(s.shot, s.surface, s.droplets, s.wetness)
     scene = mi.load_dict(scene_dict(s.shot, s.surface, first, pool_size=2, aovs=False))
     updater = FrameUpdater(s.shot, scene, pool_size=2)
     # No roughness, base colour or coat on glass: only where the water film is, and its surface.
-    assert updater.surface_keys == {FILM_KEY, FILM_NORMALS_KEY}
+    assert updater.surface_keys == {FILM_KEY} and updater.film_key == FILM_KEY
     updater.update(first)
 
 

@@ -54,34 +54,12 @@ def test_porous_frames_darken_wet_texels_only_and_tint_their_specular():
     assert film.spec_tint is None
 
 
-def test_wet_pane_ior_matches_the_reflectance_of_air_water_glass():
-    from pipeline.render.frame import wet_pane_ior
-
-    def slab(n):  # a thin dielectric slab's reflectance, both faces, incoherent
-        r = ((n - 1) / (n + 1)) ** 2
-        return 2 * r / (1 + r)
-
-    stack = ((0.333 / 2.333) ** 2) + ((0.167 / 2.833) ** 2) + 0.04
-    assert abs(slab(wet_pane_ior(1.5)) - stack) < 1e-12
-    assert 1.333 < wet_pane_ior(1.5) < 1.5  # wet glass reflects less than dry glass
-
-
-def test_the_film_slopes_at_a_tracks_edges_only():
-    from pipeline.render.frame import pane_film_normals
-
-    wet = np.zeros((16, 16), np.float32)
-    wet[:, 6:10] = 1.0
-    n = pane_film_normals(wet, (0.016, 0.016), 2e-5) * 2 - 1
-    assert np.allclose(n[:, 7:9], [0, 0, 1]) and np.allclose(n[:, :4], [0, 0, 1])
-    assert n[8, 5, 0] < -1e-3 and n[8, 10, 0] > 1e-3  # the film's surface tilts outward at its edges
-
-
 def test_a_wet_track_on_the_pane_shows_in_its_reflection(render_variant):
     import mitsuba as mi
 
     from pipeline.render.frame import frame_data
     from pipeline.render.scene import scene_dict
-    from pipeline.render.update import FILM_KEY, FILM_NORMALS_KEY, FrameUpdater
+    from pipeline.render.update import FILM_KEY, FrameUpdater
     from pipeline.testing.refcases import pane_background
 
     case = pane_background()
@@ -95,7 +73,7 @@ def test_a_wet_track_on_the_pane_shows_in_its_reflection(render_variant):
     wet_frame = frame_data(shot, case.surface, droplets, wet)
     scene = mi.load_dict(scene_dict(shot, case.surface, dry_frame, 0))
     params = mi.traverse(scene)
-    assert FILM_KEY in params and FILM_NORMALS_KEY in params
+    assert FILM_KEY in params  # the film (coverage, slopes) of the one wet-glass BSDF
     dry_img = np.array(mi.render(scene, spp=64, seed=1))[..., :3]
     FrameUpdater(shot, scene, 0).update(wet_frame)  # the per-frame update swaps the film in place
     wet_img = np.array(mi.render(scene, spp=64, seed=1))[..., :3]

@@ -478,6 +478,12 @@ class PhysicalSimulation(ModelSimulation):
         self.wetted = np.zeros_like(self.wetness)  # the ground the contact line reads as wet (_stamp)
         self._stamp_spots(s.x, s.y, s.radius)
 
+    def wettability(self) -> np.ndarray | None:
+        """(cos theta_r - mean) / sd of the pinning field (4.13), float32; None without the field."""
+        if not self.params.hetero:
+            return None
+        return ((self._cos_r - self.params.cosr_mean) / self.params.cosr_sd).astype(np.float32)
+
     def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
         """Rows (x0, y0, x1, y1, a[, half width]). Two maps (section 6): `wetted`, the ground the contact
         line has wetted (capsules of radius a, as the paper's trail: what trail attraction and wet
