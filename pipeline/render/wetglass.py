@@ -159,90 +159,96 @@ def dry_reflectance(cos_i, n_air: float, n_glass: float):
     return 2.0 * r / (1.0 + r)
 
 
-class WetGlass(mi.BSDF):
-    """Thin glass under a water film of varying thickness (the module's header). Properties:
-    `film` (texture: coverage, dh/du, dh/dv), `int_ior` (the glass), `ext_ior` (air), `water_ior`,
-    `deflect` (bool, default true: false sends the film's transmission straight, for tests)."""
+def bsdf_class() -> type:
+    """The BSDF class, defined on first use: `mi.BSDF` exists only once a variant is set (the render
+    modules are imported before that)."""
 
-    def __init__(self, props: mi.Properties):
-        super().__init__(props)
-        self.film = props.get("film")
-        self.n_glass = float(props.get("int_ior", 1.5))
-        self.n_air = float(props.get("ext_ior", 1.000277))
-        self.n_water = float(props.get("water_ior", 1.333))
-        self.deflect = bool(props.get("deflect", True))
-        reflection = mi.BSDFFlags.DeltaReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
-        transmission = mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
-        # Texture-driven, not differentiable: a pane's film is data updated per frame.
-        self.m_components = [reflection, transmission]
-        self.m_flags = reflection | transmission
+    class WetGlass(mi.BSDF):
+        """Thin glass under a water film of varying thickness (the module's header). Properties:
+        `film` (texture: coverage, dh/du, dh/dv), `int_ior` (the glass), `ext_ior` (air), `water_ior`,
+        `deflect` (bool, default true: false sends the film's transmission straight, for tests)."""
 
-    def lobes(self, si, active=True):
-        """[(direction, energy, is_transmission)] x 5 at si, energies summing to one."""
-        film = self.film.eval(si, active)
-        c = dr.clip(film[0], 0.0, 1.0)
-        wi = si.wi
-        (da, ea), (db, eb), (dt, et) = wet_lobes(
-            wi, film[1], film[2], self.n_air, self.n_water, self.n_glass, self.deflect
-        )
-        r_dry = dry_reflectance(wi.z, self.n_air, self.n_glass)
-        return [
-            (mirror(wi, mi.Vector3f(0.0, 0.0, 1.0)), (1.0 - c) * r_dry, False),
-            (da, c * ea, False),
-            (db, c * eb, False),
-            (-wi, (1.0 - c) * (1.0 - r_dry), True),
-            (dt, c * et, True),
-        ]
+        def __init__(self, props: mi.Properties):
+            super().__init__(props)
+            self.film = props.get("film")
+            self.n_glass = float(props.get("int_ior", 1.5))
+            self.n_air = float(props.get("ext_ior", 1.000277))
+            self.n_water = float(props.get("water_ior", 1.333))
+            self.deflect = bool(props.get("deflect", True))
+            reflection = mi.BSDFFlags.DeltaReflection | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+            transmission = mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+            # Texture-driven, not differentiable: a pane's film is data updated per frame.
+            self.m_components = [reflection, transmission]
+            self.m_flags = reflection | transmission
 
-    def sample(self, ctx, si, sample1, sample2, active=True):
-        has_r = ctx.is_enabled(mi.BSDFFlags.DeltaReflection, 0)
-        has_t = ctx.is_enabled(mi.BSDFFlags.DeltaTransmission, 1)
-        lobes = [(d, e, t) for d, e, t in self.lobes(si, active) if (has_t if t else has_r)]
-        bs = dr.zeros(mi.BSDFSample3f)
-        if not lobes:
-            return bs, mi.Spectrum(0.0)
-        total = mi.Float(0.0)
-        for _, e, _ in lobes:
-            total += e
-        u = sample1 * total
-        # The chosen lobe: the first whose running sum exceeds u; the last lobe with any energy
-        # when rounding puts u at the very top.
-        wo, energy, trans = lobes[0][0], lobes[0][1], mi.Bool(lobes[0][2])
-        for d, e, t in lobes[1:]:
-            wo, energy, trans = (dr.select(e > 0.0, d, wo), dr.select(e > 0.0, e, energy),
-                                 dr.select(e > 0.0, mi.Bool(t), trans))
-        before = mi.Float(0.0)
-        for d, e, t in lobes:  # lobe i owns [sum of the energies before it, + its own): disjoint
-            after = before + e
-            pick = (u >= before) & (u < after) & (e > 0.0)
-            wo, energy, trans = dr.select(pick, d, wo), dr.select(pick, e, energy), dr.select(pick, mi.Bool(t), trans)
-            before = after
-        ok = active & (total > 0.0)
-        bs.wo = wo
-        bs.pdf = dr.select(ok, energy / dr.maximum(total, 1e-30), 0.0)
-        bs.eta = 1.0
-        bs.sampled_type = dr.select(trans, mi.UInt32(+mi.BSDFFlags.DeltaTransmission),
-                                    mi.UInt32(+mi.BSDFFlags.DeltaReflection))
-        bs.sampled_component = dr.select(trans, mi.UInt32(1), mi.UInt32(0))
-        return bs, dr.select(ok, mi.Spectrum(total), mi.Spectrum(0.0))
+        def lobes(self, si, active=True):
+            """[(direction, energy, is_transmission)] x 5 at si, energies summing to one."""
+            film = self.film.eval(si, active)
+            c = dr.clip(film[0], 0.0, 1.0)
+            wi = si.wi
+            (da, ea), (db, eb), (dt, et) = wet_lobes(
+                wi, film[1], film[2], self.n_air, self.n_water, self.n_glass, self.deflect
+            )
+            r_dry = dry_reflectance(wi.z, self.n_air, self.n_glass)
+            return [
+                (mirror(wi, mi.Vector3f(0.0, 0.0, 1.0)), (1.0 - c) * r_dry, False),
+                (da, c * ea, False),
+                (db, c * eb, False),
+                (-wi, (1.0 - c) * (1.0 - r_dry), True),
+                (dt, c * et, True),
+            ]
 
-    def eval(self, ctx, si, wo, active=True):
-        return mi.Spectrum(0.0)
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            has_r = ctx.is_enabled(mi.BSDFFlags.DeltaReflection, 0)
+            has_t = ctx.is_enabled(mi.BSDFFlags.DeltaTransmission, 1)
+            lobes = [(d, e, t) for d, e, t in self.lobes(si, active) if (has_t if t else has_r)]
+            bs = dr.zeros(mi.BSDFSample3f)
+            if not lobes:
+                return bs, mi.Spectrum(0.0)
+            total = mi.Float(0.0)
+            for _, e, _ in lobes:
+                total += e
+            u = sample1 * total
+            # The chosen lobe: the first whose running sum exceeds u; the last lobe with any energy
+            # when rounding puts u at the very top.
+            wo, energy, trans = lobes[0][0], lobes[0][1], mi.Bool(lobes[0][2])
+            for d, e, t in lobes[1:]:
+                wo, energy, trans = (dr.select(e > 0.0, d, wo), dr.select(e > 0.0, e, energy),
+                                     dr.select(e > 0.0, mi.Bool(t), trans))
+            before = mi.Float(0.0)
+            for d, e, t in lobes:  # lobe i owns [sum of the energies before it, + its own): disjoint
+                after = before + e
+                pick = (u >= before) & (u < after) & (e > 0.0)
+                wo, energy, trans = dr.select(pick, d, wo), dr.select(pick, e, energy), dr.select(pick, mi.Bool(t), trans)
+                before = after
+            ok = active & (total > 0.0)
+            bs.wo = wo
+            bs.pdf = dr.select(ok, energy / dr.maximum(total, 1e-30), 0.0)
+            bs.eta = 1.0
+            bs.sampled_type = dr.select(trans, mi.UInt32(+mi.BSDFFlags.DeltaTransmission),
+                                        mi.UInt32(+mi.BSDFFlags.DeltaReflection))
+            bs.sampled_component = dr.select(trans, mi.UInt32(1), mi.UInt32(0))
+            return bs, dr.select(ok, mi.Spectrum(total), mi.Spectrum(0.0))
 
-    def pdf(self, ctx, si, wo, active=True):
-        return mi.Float(0.0)
+        def eval(self, ctx, si, wo, active=True):
+            return mi.Spectrum(0.0)
 
-    def eval_pdf(self, ctx, si, wo, active=True):
-        return mi.Spectrum(0.0), mi.Float(0.0)
+        def pdf(self, ctx, si, wo, active=True):
+            return mi.Float(0.0)
 
-    def traverse(self, callback):
-        callback.put("film", self.film, mi.ParamFlags.NonDifferentiable)
+        def eval_pdf(self, ctx, si, wo, active=True):
+            return mi.Spectrum(0.0), mi.Float(0.0)
 
-    def parameters_changed(self, keys):
-        pass
+        def traverse(self, callback):
+            callback.put("film", self.film, mi.ParamFlags.NonDifferentiable)
 
-    def to_string(self):
-        return f"WetGlass[int_ior={self.n_glass}, water_ior={self.n_water}, deflect={self.deflect}]"
+        def parameters_changed(self, keys):
+            pass
+
+        def to_string(self):
+            return f"WetGlass[int_ior={self.n_glass}, water_ior={self.n_water}, deflect={self.deflect}]"
+
+    return WetGlass
 
 
 _registered: set[str] = set()
@@ -252,6 +258,7 @@ def register() -> str:
     """Register `wetglass` for the current variant (idempotent); returns the plugin name."""
     variant = mi.variant()
     if variant not in _registered:
-        mi.register_bsdf(NAME, lambda props: WetGlass(props))
+        cls = bsdf_class()
+        mi.register_bsdf(NAME, lambda props: cls(props))
         _registered.add(variant)
     return NAME

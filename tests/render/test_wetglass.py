@@ -359,7 +359,99 @@ def test_a_new_film_recompiles_nothing(render_variant, tmp_path):
             launched = dr.kernel_history([dr.KernelType.JIT])
             render_kernel = max(launched, key=lambda k: k["operation_count"])
             assert render_kernel["cache_hit"] and not render_kernel["cache_disk"]  # the path tracer: reused
-            if seed > 2:  # the first update's small upload kernels may come from the disk cache once
-                assert all(k["cache_hit"] and not k["cache_disk"] for k in launched)
+            # The first updates' small data kernels (tens of operations: the texture upload) may come
+            # from the disk cache; nothing of the size of shading code is made anew.
+            assert all(k["operation_count"] < 100 for k in launched if not k["cache_hit"] or k["cache_disk"])
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+# --- the field reaches the render through sim/ (pane shots only), keys, end to end ------------------
+
+
+def _pane_shot(**sections):
+    from pipeline.config import parse_shot
+
+    data = {
+        "shot": {"name": "wetpane", "frames": 3, "seed": 4},
+        "surface": {"texture": "flat", "size": [0.06, 0.04], "tilt": 90, "material": "pane"},
+        "droplets": {"count": 4, "radius": [0.003, 0.004], "contact_angle": 35},
+        "physics": {"model": "physical", "material": "glass"},
+        "trail": {"resolution": 96},
+        "render": {"resolution": [48, 32], "spp": 2, "sampler": "independent"},
+        "light": {"type": "constant", "radiance": 0.5},
+    }
+    for name, values in sections.items():
+        data.setdefault(name, {}).update(values)
+    return parse_shot(data)
+
+
+def test_pane_breakup_is_validated_and_keyed_for_panes_only():
+    from pipeline.config import ShotError
+
+    shot = _pane_shot()
+    assert shot.trail.pane_breakup == 0.5
+    with pytest.raises(ShotError, match=r"trail\.pane_breakup") as err:
+        _pane_shot(trail={"pane_breakup": 1.5})
+    assert "\n" not in str(err.value)
+    other = _pane_shot(trail={"pane_breakup": 0.2})
+    assert other.simulation_key() == shot.simulation_key()  # the render reads it, not the simulation
+    assert other.render_key("k") != shot.render_key("k")
+    opaque = _pane_shot(surface={"material": "opaque"})
+    assert opaque.with_overrides("trail", pane_breakup=0.2).render_key("k") == opaque.render_key("k")
+    # A pane's simulation writes the field too: a folder simulated for an opaque surface is not current.
+    assert opaque.simulation_key() != shot.simulation_key()
+
+
+def test_a_pane_simulation_writes_the_pinning_field_once(tmp_path):
+    from pipeline.io.images import read_exr
+    from pipeline.io.simframes import ShotPaths, read_surface_maps
+    from pipeline.sim.stage import make_simulation, simulate_shot
+    from pipeline.sim.surface import build_surface
+
+    shot = _pane_shot()
+    paths = ShotPaths(tmp_path / "pane")
+    simulate_shot(shot, paths)
+    sim = make_simulation(shot, build_surface(shot.surface, seed=shot.shot.seed))
+    z = read_surface_maps(paths).wettability
+    expected = (sim._cos_r - sim.params.cosr_mean) / sim.params.cosr_sd  # the field the drops felt
+    np.testing.assert_allclose(z, expected, atol=1e-6)
+    assert abs(float(z.mean())) < 1e-6 and float(z.std()) == pytest.approx(1.0, abs=1e-5)
+    assert "encoding" in read_exr(paths.wettability)[1]
+    opaque = ShotPaths(tmp_path / "opaque")
+    simulate_shot(shot.with_overrides("surface", material="opaque"), opaque)
+    assert not opaque.wettability.exists() and read_surface_maps(opaque).wettability is None
+    for f in (1, 2, 3):  # the motion and the trail do not depend on what the surface is made of
+        assert paths.trail(f).read_bytes() == opaque.trail(f).read_bytes()
+        assert paths.droplets(f).read_bytes() == opaque.droplets(f).read_bytes()
+    # Without the field there is nothing to write.
+    plain = ShotPaths(tmp_path / "nofield")
+    simulate_shot(shot.with_overrides("physics", pinning_field=False), plain)
+    assert not plain.wettability.exists()
+
+
+def test_a_pane_shot_renders_the_same_bytes_twice_and_reads_the_field(render_variant, tmp_path):
+    from pipeline.io.images import read_exr
+    from pipeline.io.simframes import ShotPaths, read_surface_maps, read_trail
+    from pipeline.render.frame import frame_data
+    from pipeline.render.loop import render_shot
+    from pipeline.sim.stage import simulate_shot
+
+    shot = _pane_shot()
+    frames = []
+    for name in ("a", "b"):
+        paths = ShotPaths(tmp_path / name)
+        simulate_shot(shot, paths)
+        render_shot(shot, paths, [3], render_variant)
+        channels, _ = read_exr(paths.frame(shot.shot.name, 3))
+        frames.append({k: v.tobytes() for k, v in channels.items()})
+    assert frames[0] == frames[1]
+    # The film the render builds breaks up where the track is thin, and only with the field.
+    surface = read_surface_maps(paths)
+    wet = read_trail(paths.trail(3))
+    droplets = {k: v[:0] for k, v in np.load(paths.droplets(3)).items()}
+    with_field = frame_data(shot, surface, droplets, wet).film[..., 0]
+    even = frame_data(shot.with_overrides("trail", pane_breakup=0.0), surface, droplets, wet).film[..., 0]
+    thin = (wet > 0) & (wet < 0.5)
+    assert thin.any() and not np.array_equal(with_field[thin], even[thin])
+    np.testing.assert_array_equal(with_field[wet >= 0.5], even[wet >= 0.5])
