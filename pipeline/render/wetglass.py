@@ -219,7 +219,8 @@ def bsdf_class() -> type:
             for d, e, t in lobes:  # lobe i owns [sum of the energies before it, + its own): disjoint
                 after = before + e
                 pick = (u >= before) & (u < after) & (e > 0.0)
-                wo, energy, trans = dr.select(pick, d, wo), dr.select(pick, e, energy), dr.select(pick, mi.Bool(t), trans)
+                wo, energy = dr.select(pick, d, wo), dr.select(pick, e, energy)
+                trans = dr.select(pick, mi.Bool(t), trans)
                 before = after
             ok = active & (total > 0.0)
             bs.wo = wo

@@ -22,8 +22,8 @@ from ..io.simframes import (
     write_droplets,
     write_manifest,
     write_surface_maps,
-    write_wettability,
     write_trail,
+    write_wettability,
 )
 from .models import simulation_class
 from .surface import build_surface

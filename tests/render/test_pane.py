@@ -158,7 +158,8 @@ def test_pane_scene_has_glass_and_a_backplate_behind_it(render_variant, pane_cas
     assert bsdf["type"] == "wetglass" and bsdf["int_ior"] == 1.5 and bsdf["water_ior"] == s.shot.droplets.ior
     off = s.shot.with_overrides("trail", pane_film=0.0)
     desc_off = scene_dict(off, s.surface, frame_data(off, s.surface, s.droplets, s.wetness), pool_size=1, aovs=False)
-    assert desc_off[SURFACE_ID]["bsdf"] == {"type": "thindielectric", "int_ior": 1.5, "ext_ior": pytest.approx(1.000277)}
+    dry_glass = {"type": "thindielectric", "int_ior": 1.5, "ext_ior": pytest.approx(1.000277)}
+    assert desc_off[SURFACE_ID]["bsdf"] == dry_glass
     plate = np.array(desc[BACKGROUND_ID]["to_world"].matrix, dtype=float)
     normal = np.asarray(surface_frame(s.shot.surface.tilt)[2])
     assert plate[:3, 3] @ normal == pytest.approx(-3.0, abs=1e-4)  # 3 m behind, away from the camera

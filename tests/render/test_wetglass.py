@@ -23,7 +23,8 @@ def _lobes(wi, slope_u, slope_v=0.0, deflect=True):
 
     from pipeline.render.wetglass import wet_lobes
 
-    lobes = wet_lobes(mi.Vector3f(*(float(x) for x in wi)), mi.Float(slope_u), mi.Float(slope_v), N_AIR, N_WATER, N_GLASS, deflect)
+    w = mi.Vector3f(*(float(x) for x in wi))
+    lobes = wet_lobes(w, mi.Float(slope_u), mi.Float(slope_v), N_AIR, N_WATER, N_GLASS, deflect)
     return [(np.array(d, dtype=np.float64).ravel(), float(np.array(e).ravel()[0])) for d, e in lobes]
 
 
