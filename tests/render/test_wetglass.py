@@ -438,15 +438,19 @@ def test_a_pane_shot_renders_the_same_bytes_twice_and_reads_the_field(render_var
     from pipeline.render.loop import render_shot
     from pipeline.sim.stage import simulate_shot
 
-    shot = _pane_shot()
+    # Every pass on: the ID pass, Cryptomatte and the motion vectors see the pane as before.
+    shot = _pane_shot(render={"aovs": True, "cryptomatte": True, "motion_vectors": True})
     frames = []
     for name in ("a", "b"):
         paths = ShotPaths(tmp_path / name)
         simulate_shot(shot, paths)
         render_shot(shot, paths, [3], render_variant)
-        channels, _ = read_exr(paths.frame(shot.shot.name, 3))
+        channels, header = read_exr(paths.frame(shot.shot.name, 3))
         frames.append({k: v.tobytes() for k, v in channels.items()})
     assert frames[0] == frames[1]
+    assert {"forward.u", "droplet.Y", "CryptoObject00", "Z"} <= frames[0].keys()
+    manifest = next(v for k, v in header.items() if k.endswith("/manifest"))
+    assert '"pane"' in str(manifest)
     # The film the render builds breaks up where the track is thin, and only with the field.
     surface = read_surface_maps(paths)
     wet = read_trail(paths.trail(3))
