@@ -460,3 +460,8 @@ def test_a_pane_shot_renders_the_same_bytes_twice_and_reads_the_field(render_var
     thin = (wet > 0) & (wet < 0.5)
     assert thin.any() and not np.array_equal(with_field[thin], even[thin])
     np.testing.assert_array_equal(with_field[wet >= 0.5], even[wet >= 0.5])
+    # ... onto the wettable spots of the field the simulation wrote (not the least wettable ones).
+    from pipeline.render.frame import resample_to
+
+    z = resample_to(surface.wettability, wet.shape)
+    assert z[thin & (with_field > 0)].mean() > z[thin & (with_field == 0)].mean() + 0.5
