@@ -158,8 +158,7 @@ def _drop_frames(shot, surface, count: int, rng, scale: float = 1.0, radius=None
         turn = rng.uniform(0, 2 * np.pi, count)[:, None]
         frames.append(
             FrameData(
-                centres, radii, np.full((64, 64), 0.6, np.float32), surface.albedo,
-                coat=np.zeros((64, 64), np.float32) if shot.trail.wet_coat > 0 else None,
+                centres, radii, np.zeros((64, 64), np.float32),
                 elongation=rng.uniform(1.0, 2.0, count),
                 heading=np.cos(turn) * x_axis + np.sin(turn) * v_axis,
             )
@@ -287,7 +286,7 @@ def bench_render(shot_path: Path | None = None, resolution=RESOLUTION, frames: i
             f"              {grow_pipe:+.1f}, {grow_reload:+.1f}                        {per_step}"
         )
     print(
-        f"  (pipeline = read sim frame + update the pool of {pool} drops and the trail maps + render + write EXR;"
+        f"  (pipeline = read sim frame + update the pool of {pool} drops and the wetness map + render + write EXR;"
         " read frame and write run on the I/O thread beside the render)"
     )
     if os.environ.get("BENCH_RENDER_PARTS", "all") == "overhead":

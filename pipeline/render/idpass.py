@@ -59,10 +59,9 @@ class PrimarySamples:
         )
 
 
-def _label_table(scene: mi.Scene, pane: bool, pool: int) -> tuple[np.ndarray, int]:
-    """(lookup from a shape's registry id to its label, triangles per drop of the merged mesh)."""
+def _label_table(scene: mi.Scene, pane: bool) -> np.ndarray:
+    """Lookup from a shape's registry id to its label."""
     entries: dict[int, int] = {}
-    per_drop = 1
     for shape in scene.shapes():
         key = int(np.array(dr.reinterpret_array(mi.UInt32, mi.ShapePtr(shape)))[0])
         name = shape.id()
@@ -72,20 +71,19 @@ def _label_table(scene: mi.Scene, pane: bool, pool: int) -> tuple[np.ndarray, in
             entries[key] = BACKPLATE
         elif name == DROPS_MESH_ID:
             entries[key] = _MESH
-            per_drop = max(1, shape.face_count() // max(pool, 1))
         elif name.startswith(DROP_PREFIX) and name[len(DROP_PREFIX):].isdigit():
             entries[key] = int(name[len(DROP_PREFIX):])
     table = np.full(max(entries, default=0) + 1, NOTHING, dtype=np.int32)
     for key, label in entries.items():
         table[key] = label
-    return table, per_drop
+    return table
 
 
-def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSAMPLES) -> PrimarySamples:
+def trace_primary(scene: mi.Scene, pane: bool, faces_per_drop: int, n: int = ID_SUBSAMPLES) -> PrimarySamples:
     """Trace n x n stratified primary rays per pixel (centre of the lens) and label each hit.
 
-    pane: the surface is a glass pane (named `pane`, not `surface`). pool_size: drops in the
-    pool (a merged mesh holds pool_size drops of equal triangle count, in slot order)."""
+    pane: the surface is a glass pane (named `pane`, not `surface`). faces_per_drop: triangles
+    of each drop of a merged mesh (its drops in slot order, `FrameUpdater.faces_per_drop`)."""
     if not dr.is_jit_v(mi.Float):
         raise ValueError("the ID pass needs a JIT variant (llvm or cuda), not scalar")
     sensor = scene.sensors()[0]
@@ -94,12 +92,12 @@ def trace_primary(scene: mi.Scene, pane: bool, pool_size: int, n: int = ID_SUBSA
     # The preliminary intersection (distance, shape, triangle) is all the pass needs: a full
     # SurfaceInteraction per sample would hold ~40 floats (2 GB at 1280x720 x 16 samples).
     hit = scene.ray_intersect_preliminary(ray, coherent=True)
-    table, per_drop = _label_table(scene, pane, pool_size)
+    table = _label_table(scene, pane)
     key = dr.reinterpret_array(mi.UInt32, hit.shape)
     valid = hit.is_valid() & (key < len(table))
     label = dr.gather(mi.Int32, mi.Int32(table), key, valid)
     label = dr.select(valid, label, NOTHING)
-    label = dr.select(label == _MESH, mi.Int32(hit.prim_index // per_drop), label)
+    label = dr.select(label == _MESH, mi.Int32(hit.prim_index // max(faces_per_drop, 1)), label)
     p = mi.Point3f(dr.select(valid, ray.o + ray.d * hit.t, 0.0))
     dr.eval(label, p)  # one kernel; the rays and intersections are freed here
     return PrimarySamples(width, height, n, p, label)
@@ -111,7 +109,7 @@ def frame_samples(ctx) -> PrimarySamples:
     cached = getattr(ctx, "_primary_samples", None)
     if cached is None:
         renderer = ctx.renderer
-        cached = trace_primary(renderer.scene, ctx.shot.surface.material == "pane", renderer.pool_size)
+        cached = trace_primary(renderer.scene, ctx.shot.surface.material == "pane", renderer.updater.faces_per_drop)
         ctx._primary_samples = cached
     return cached
 

@@ -197,7 +197,7 @@ class ShotRenderer:
     ):
         import mitsuba as mi
 
-        from .frame import TrailMapsCache, frame_data
+        from .frame import frame_data
         from .scene import scene_dict
         from .update import FrameUpdater
 
@@ -208,8 +208,6 @@ class ShotRenderer:
         self.variant = variant
         self.surface = surface if surface is not None else read_surface_maps(sim)
         self._frame_data = frame_data
-        # Frame after frame only the trail maps' tiles under new wetness are computed again.
-        self._maps_cache = TrailMapsCache()
         # The shot's plan (pool size, tessellation) from the whole simulation: the scene's shape
         # is the same for every frame and every batch, so a frame renders the same bytes
         # whichever frames were rendered before it in the process.
@@ -247,7 +245,6 @@ class ShotRenderer:
             self.surface,
             read_droplets(self.sim.droplets(frame)),
             read_trail(self.sim.trail(frame)),
-            maps_cache=self._maps_cache,
         )
 
     def _read(self, frame: int):

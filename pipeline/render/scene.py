@@ -25,11 +25,12 @@ from ..geometry import surface_frame
 from ..io.simframes import SurfaceMaps
 from .camera import sensor_dict
 from .channels import aov_list
-from .frame import FrameData
+from .frame import FrameData, wet_material
 from .geometries import geometry_for
 from .lights import lights_dict
 from .pane import BACKGROUND_ID, background_dict, pane_bsdf
 from .plugins import AIR_IOR, bitmap, scalar_transform, vec
+from .wetmix import register as register_wetmix
 
 SURFACE_ID = "surface"
 
@@ -66,6 +67,33 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     return {"type": "aov", "aovs": aov_list(), "image": inner}
 
 
+def opaque_bsdf(shot: Shot, surface: SurfaceMaps, first: FrameData) -> dict[str, Any]:
+    """The opaque surface: a principled BSDF under the normal map, each wet parameter (model.md 6)
+    a `wetmix` of its dry and fully wet value by the frame's wetness W, one bitmap they all share
+    (the only map a frame updates, `update.FrameUpdater`)."""
+    mix = register_wetmix()
+    material = wet_material(shot, surface)
+    wetness = mi.load_dict(bitmap(first.wetness, raw=True))
+
+    def wet(dry: Any, wet: Any) -> dict[str, Any]:
+        return {"type": mix, "dry": dry, "wet": wet, "wetness": wetness}
+
+    dry_rough = material.dry_roughness
+    principled: dict[str, Any] = {
+        "type": "principled",
+        "base_color": wet(bitmap(material.dry_color, raw=False), bitmap(material.wet_color, raw=False)),
+        "roughness": wet(dry_rough if np.isscalar(dry_rough) else bitmap(dry_rough, raw=True), material.wet_roughness),
+    }
+    if material.wet_coat > 0:
+        # The trail's water film: a clear coat of strength wet_coat * W over the dry material;
+        # gloss 0.9 = coat alpha ~0.011 (lerp(0.1, 0.001, gloss)).
+        principled["clearcoat"] = wet(0.0, material.wet_coat)
+        principled["clearcoat_gloss"] = 0.9
+    if material.tinted:  # porous ground (frame.porous_wet_albedo): the wet base lobe reflects coloured
+        principled["spec_tint"] = wet(0.0, 1.0)
+    return {"type": "normalmap", "normalmap": bitmap(surface.normal_map, raw=True), "bsdf": principled}
+
+
 def scene_dict(
     shot: Shot, surface: SurfaceMaps, first: FrameData, pool_size: int, aovs: bool | None = None,
     geometry_plan: dict[str, Any] | None = None,
@@ -84,24 +112,9 @@ def scene_dict(
         SURFACE_ID: {
             "type": "rectangle",
             "to_world": scalar_transform(surface_matrix(shot)),
-            "bsdf": pane_bsdf(shot, surface, first) if shot.surface.material == "pane" else {
-                "type": "normalmap",
-                "normalmap": bitmap(surface.normal_map, raw=True),
-                "bsdf": {
-                    "type": "principled",
-                    "base_color": bitmap(first.base_color, raw=False),
-                    "roughness": bitmap(first.roughness, raw=True),
-                    # The trail's water film (model.md 6): a clear coat of strength wet_coat * W
-                    # over the dry material; gloss 0.9 = coat alpha ~0.011 (lerp(0.1, 0.001, gloss)).
-                    **(
-                        {"clearcoat": bitmap(first.coat, raw=True), "clearcoat_gloss": 0.9}
-                        if shot.trail.wet_coat > 0 and first.coat is not None
-                        else {}
-                    ),
-                    # Porous ground (frame.porous_wet_albedo): the wet base lobe reflects coloured.
-                    **({"spec_tint": bitmap(first.spec_tint, raw=True)} if first.spec_tint is not None else {}),
-                },
-            },
+            "bsdf": pane_bsdf(shot, surface, first) if shot.surface.material == "pane" else opaque_bsdf(
+                shot, surface, first
+            ),
         },
         "water": {"type": "dielectric", "int_ior": shot.droplets.ior, "ext_ior": AIR_IOR},
     }

@@ -1,7 +1,8 @@
 """Per-frame in-place updates of one loaded scene (platform.md: never reload per frame).
 
 `FrameUpdater` moves the drop pool (through the shot's geometry, `geometries`) and swaps the
-trail-driven roughness, base-colour and coat data through `mi.traverse` / `params.update()`:
+wetness map (that every wet parameter of the surface mixes by, `wetmix`; on a pane, the film's
+maps) through `mi.traverse` / `params.update()`:
 data, not code, so nothing recompiles after frame 1. An update is staged in numpy first
 (`stage`, which the renderer runs on its I/O thread while the previous frame renders), then
 applied to the scene (`apply`).
@@ -22,12 +23,18 @@ from .geometries import geometry_for
 from .plugins import to_mitsuba_rows
 from .scene import SURFACE_ID
 
-ROUGHNESS_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.roughness.data"
-BASE_COLOR_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.base_color.data"
-COAT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.clearcoat.data"  # the water film; only when trail.wet_coat > 0
-TINT_KEY = f"{SURFACE_ID}.bsdf.nested_bsdf.spec_tint.data"  # porous ground only (trail.wet_model)
+# The wetness bitmap the surface's `wetmix` textures share: listed once, under the first of them.
+WETNESS_SUFFIX = ".wetness.data"
 FILM_KEY = f"{SURFACE_ID}.bsdf.weight.data"  # pane: where the glass is wet (trail.pane_film)
 FILM_NORMALS_KEY = f"{SURFACE_ID}.bsdf.bsdf_1.normalmap.data"
+
+
+def wetness_key(params) -> str | None:
+    """The parameter key of the opaque surface's wetness bitmap, None when it has none (a pane)."""
+    keys = [k for k in params.keys() if k.startswith(f"{SURFACE_ID}.bsdf.") and k.endswith(WETNESS_SUFFIX)]
+    if len(keys) > 1:
+        raise KeyError(f"the surface has {len(keys)} wetness maps, not one: {keys}")
+    return keys[0] if keys else None
 
 
 @dataclass(frozen=True)
@@ -41,25 +48,24 @@ class Staged:
 
 
 class FrameUpdater:
-    """Moves the pool's drops and swaps the trail maps of a loaded scene, in place."""
+    """Moves the pool's drops and swaps the wetness (or a pane's film maps) of a loaded scene, in place."""
 
     def __init__(self, shot: Shot, scene: mi.Scene, pool_size: int):
         self.shot = shot
         self.params = mi.traverse(scene)
         self.pool_size = pool_size
         self.geometry = geometry_for(shot)
-        self.coat = shot.trail.wet_coat > 0
-        coat = (COAT_KEY,) if self.coat else ()
-        # A pane (thin glass) has no roughness, base colour or coat: those keys are skipped there.
-        tint = (TINT_KEY,) if shot.trail.wet_model == "porous" else ()
+        # A pane (thin glass) has no wet material: there the film's maps are swapped instead.
+        self.wetness_key = wetness_key(self.params)
+        if shot.surface.material == "opaque" and self.wetness_key is None:
+            raise KeyError(f"scene has no parameter {SURFACE_ID}.bsdf...{WETNESS_SUFFIX}")
         film = (FILM_KEY, FILM_NORMALS_KEY) if shot.surface.material == "pane" and shot.trail.pane_film > 0 else ()
-        surface_keys = (ROUGHNESS_KEY, BASE_COLOR_KEY, *coat, *tint, *film)
-        self.surface_keys = {k for k in surface_keys if k in self.params}
-        required = surface_keys if shot.surface.material == "opaque" else ()
-        for key in required:
+        for key in film:
             if key not in self.params:
                 raise KeyError(f"scene has no parameter {key!r}")
+        self.film_keys = film
         self._pool = self.geometry.updater(shot, self.params, pool_size)
+        self.faces_per_drop = self._pool.faces_per_drop
         self.seconds = {"update pool": 0.0, "upload maps": 0.0}
         """Time spent applying each part so far (`droplets bench render` prints them)."""
 
@@ -69,17 +75,11 @@ class FrameUpdater:
         if n > self.pool_size:
             raise ValueError(f"{n} droplets do not fit a pool of {self.pool_size} drops")
         maps = {}
-        if ROUGHNESS_KEY in self.surface_keys:
-            maps[ROUGHNESS_KEY] = to_mitsuba_rows(frame.roughness)
-        if BASE_COLOR_KEY in self.surface_keys:
-            maps[BASE_COLOR_KEY] = to_mitsuba_rows(frame.base_color)
-        if COAT_KEY in self.surface_keys and frame.coat is not None:
-            maps[COAT_KEY] = to_mitsuba_rows(frame.coat)
-        if FILM_KEY in self.surface_keys and frame.film is not None:
+        if self.wetness_key is not None:
+            maps[self.wetness_key] = to_mitsuba_rows(frame.wetness)
+        if self.film_keys and frame.film is not None:
             maps[FILM_KEY] = to_mitsuba_rows(frame.film)
             maps[FILM_NORMALS_KEY] = to_mitsuba_rows(frame.film_normals)
-        if TINT_KEY in self.surface_keys and frame.spec_tint is not None:
-            maps[TINT_KEY] = to_mitsuba_rows(frame.spec_tint)
         return Staged(self._pool.stage(frame), maps)
 
     def apply(self, staged: Staged) -> None:

@@ -319,7 +319,7 @@ def test_the_id_pass_names_the_drop_each_sample_sees_in_every_geometry(render_va
     paths = write_tracks(tmp_path / "sim", shot)
     renderer = ShotRenderer(shot, paths, [3], render_variant)
     renderer.update(3)
-    labels = trace_primary(renderer.scene, False, renderer.pool_size).labels()
+    labels = trace_primary(renderer.scene, False, renderer.updater.faces_per_drop).labels()
     live = [i for i in TRACKS if TRACKS[i][2] is not None]  # pool slots in table order: 7, 9, 11
     for slot, i in enumerate(live):
         foot = place_droplets(shot, [TRACKS[i][2]], [RADII[i]])["position"][0]

@@ -191,7 +191,7 @@ def test_frame_updater_runs_on_a_pane(render_variant, pane_case):
     scene = mi.load_dict(scene_dict(s.shot, s.surface, first, pool_size=2, aovs=False))
     updater = FrameUpdater(s.shot, scene, pool_size=2)
     # No roughness, base colour or coat on glass: only where the water film is, and its surface.
-    assert updater.surface_keys == {FILM_KEY, FILM_NORMALS_KEY}
+    assert updater.wetness_key is None and set(updater.film_keys) == {FILM_KEY, FILM_NORMALS_KEY}
     updater.update(first)
 
 

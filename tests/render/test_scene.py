@@ -19,6 +19,7 @@ from pipeline.geometry import surface_frame
 from pipeline.io.simframes import ShotPaths, write_droplets, write_surface_maps, write_trail
 from pipeline.sim.sampling import sample_normals as sample_normals_numpy
 from pipeline.sim.surface import Surface, build_surface, decode_normals, encode_normals, tangent_normals
+from pipeline.testing.lookup import texture_values
 
 RES = (96, 54)
 
@@ -61,6 +62,8 @@ def transform_point(matrix, p) -> np.ndarray:
 
 
 def test_scene_dict_plugins_sizes_and_transforms(render_variant):
+    import mitsuba as mi
+
     from pipeline.geometry import centre_depth, sphere_radius
     from pipeline.render.geometries.base import PARK_RADIUS
     from pipeline.render.geometries.spheres import drop_key
@@ -83,8 +86,12 @@ def test_scene_dict_plugins_sizes_and_transforms(render_variant):
     assert nm.shape == surface.normal_map.shape and rect["bsdf"]["normalmap"]["raw"]
     # Mitsuba reads row 0 at v = 0, our maps keep v = 1 in row 0: the data must arrive flipped.
     np.testing.assert_array_equal(nm[0], surface.normal_map[-1])
-    assert np.array(principled["roughness"]["data"]).shape == (64, 64, 1)
-    assert np.array(principled["base_color"]["data"]).shape == surface.albedo.shape
+    # Each wet parameter mixes its dry and wet value by the one wetness map (render/wetmix.py).
+    wetness = principled["roughness"]["wetness"]
+    assert principled["roughness"]["type"] == principled["base_color"]["type"] == "wetmix"
+    assert principled["base_color"]["wetness"] is wetness
+    assert np.array(mi.traverse(wetness)["data"]).shape == (64, 64, 1)
+    assert np.array(principled["base_color"]["dry"]["data"]).shape == surface.albedo.shape
 
     # Rectangle corners land on the surface's corners: local x -> +u, local y -> +v (up the wall).
     m = rect["to_world"]
@@ -482,7 +489,8 @@ def test_the_wet_coat_reflects_the_window_sharply(render_variant):
     surface = build_surface(shot.surface)
     wet = np.full((64, 64), 0.5, np.float32)
     principled = scene_dict(shot, surface, first_frame(shot, surface, [], [], wet), 0)["surface"]["bsdf"]["bsdf"]
-    np.testing.assert_allclose(np.array(principled["clearcoat"]["data"]), 0.25)  # wet_coat * W
+    coat = texture_values(principled["clearcoat"], np.random.default_rng(1).random((20, 2)), 1)
+    np.testing.assert_allclose(coat, 0.25, atol=1e-6)  # wet_coat * W
     off = small_shot(trail={"wet_coat": 0.0})
     plain = scene_dict(off, surface, first_frame(off, surface, [], [], wet), 0)["surface"]["bsdf"]["bsdf"]
     assert "clearcoat" not in plain

@@ -127,7 +127,7 @@ def test_without_shape_fields_a_drop_is_round():
     from pipeline.render.frame import FrameData
     from pipeline.render.geometries.caps import caps_positions
 
-    spheres = FrameData(frame.centres, frame.radii, frame.roughness, frame.base_color)
+    spheres = FrameData(frame.centres, frame.radii, frame.wetness)
     np.testing.assert_allclose(caps_positions(shot, spheres, 1)[0].reshape(-1, 3), verts, atol=1e-7)
 
 

@@ -6,9 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.config import parse_shot
-from pipeline.io.simframes import SurfaceMaps
-from pipeline.render.frame import frame_data, porous_wet_albedo
+from pipeline.render.frame import porous_wet_albedo
 
 
 def _saturation(rgb: np.ndarray) -> np.ndarray:
@@ -29,29 +27,6 @@ def test_porous_wet_albedo_is_darker_more_saturated_and_keeps_the_hue_order():
     assert np.all(porous_wet_albedo(albedo, 0.4) < wet)
     r_i = 1 - (1 - 0.066) / 1.333**2
     np.testing.assert_allclose(porous_wet_albedo(albedo, 1.0), albedo * (1 - r_i) / (1 - albedo * r_i), rtol=1e-5)
-
-
-def _frame(wet_model: str):
-    shot = parse_shot({
-        "shot": {"name": "unit", "frames": 2}, "surface": {"texture": "flat", "size": [0.1, 0.1]},
-        "trail": {"resolution": 8, "wet_model": wet_model, "wet_darkening": 0.3},
-    })
-    albedo = np.tile(np.array([0.5, 0.2, 0.1], np.float32), (8, 8, 1))
-    maps = SurfaceMaps(albedo=albedo, normal_map=np.full((8, 8, 3), 0.5, np.float32))
-    wet = np.zeros((8, 8), np.float32)
-    wet[:, 4:] = 1.0
-    table = {"alive": np.zeros(0, bool), "radius": np.zeros(0), "position": np.zeros((0, 3))}
-    return frame_data(shot, maps, table, wet), albedo
-
-
-def test_porous_frames_darken_wet_texels_only_and_tint_their_specular():
-    data, albedo = _frame("porous")
-    np.testing.assert_array_equal(data.base_color[:, :4], albedo[:, :4])
-    np.testing.assert_allclose(data.base_color[:, 4:], porous_wet_albedo(albedo[:, 4:], 0.5), rtol=1e-6)
-    assert data.spec_tint is not None and np.all(data.spec_tint[:, 4:] == 1) and np.all(data.spec_tint[:, :4] == 0)
-    film, _ = _frame("film")
-    np.testing.assert_allclose(film.base_color[:, 4:], 0.7 * albedo[:, 4:], rtol=1e-6)  # 1 - wet_darkening
-    assert film.spec_tint is None
 
 
 def test_wet_pane_ior_matches_the_reflectance_of_air_water_glass():

@@ -127,7 +127,7 @@ def test_directx_normal_map_decodes_like_opengl_with_green_flipped(tmp_path):
 
 
 def test_roughness_map_is_written_to_sim_and_used(tmp_path):
-    from pipeline.render.frame import frame_data
+    from pipeline.render.frame import wet_material
 
     colour = write_png(tmp_path / "color.png", np.full((32, 48, 3), 150))
     rough8 = np.repeat(np.linspace(20, 230, 48)[None, :, None].repeat(32, 0), 3, axis=2).round()
@@ -144,12 +144,9 @@ def test_roughness_map_is_written_to_sim_and_used(tmp_path):
     assert paths.roughness.is_file()
     back = read_surface_maps(paths)
     np.testing.assert_array_equal(back.roughness, surface.roughness)
-    wet = np.zeros((32, 48), np.float32)
-    wet[:, :10] = 1.0
-    table = {"alive": np.zeros(0, bool), "radius": np.zeros(0), "position": np.zeros((0, 3))}
-    frame = frame_data(shot, back, table, wet)
-    np.testing.assert_allclose(frame.roughness[:, 10:], back.roughness[:, 10:], atol=1e-6)  # dry: the map
-    np.testing.assert_allclose(frame.roughness[:, :10], 0.02, atol=1e-6)  # wet: wet_roughness
+    material = wet_material(shot, back)  # dry: the map, wet: wet_roughness (the render mixes them by W)
+    np.testing.assert_array_equal(material.dry_roughness, back.roughness)
+    assert material.wet_roughness == 0.02
     # Without a roughness map a re-simulation removes the stale file.
     write_surface_maps(paths, build_surface(section(texture="flat")).maps())
     assert not paths.roughness.exists() and read_surface_maps(paths).roughness is None

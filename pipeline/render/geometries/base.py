@@ -3,7 +3,8 @@ pool's parking place behind the surface, and mesh-buffer helpers.
 
 A pool holds a fixed number of drops (the render plan's `pool_size`, the most any frame of the
 shot shows) so drops can come and go without changing the scene's shape: unused ones are parked,
-shrunk, behind the opaque surface, and nothing recompiles after the first frame.
+shrunk, behind the opaque surface, and nothing recompiles after the first frame. A merged-mesh
+pool (caps, mesh) is traced with its frame's drops alone (`trimmed_mesh_pool`).
 """
 
 from __future__ import annotations
@@ -68,6 +69,8 @@ class PoolUpdater:
 
     stage: Callable[[FrameData], Any]
     apply: Callable[[Any], None]
+    faces_per_drop: int = 0
+    """A merged mesh's triangles per drop, drop k's at [k F, (k + 1) F) (the ID pass's labels); 0 else."""
 
 
 def park_centre(shot: Shot) -> np.ndarray:
@@ -88,3 +91,42 @@ def dr_width(array) -> int:
 def require(params, key: str) -> None:
     if key not in params:
         raise KeyError(f"scene has no parameter {key!r}")
+
+
+def trimmed_mesh_pool(params: Any, pool_size: int, positions: Callable[[FrameData, int], tuple]) -> PoolUpdater:
+    """The per-frame update of a merged mesh of `pool_size` drops (vertex-for-vertex alike), cut to
+    the frame's n drops: its buffers are set to their first max(n, 1) drops' worth (one parked
+    drop when none is live: an empty mesh cannot be traced). Parked drops all sit at one point,
+    and Embree's BVH build over hundreds of coincident caps cost more than the rest of the update
+    (11 ms of 14 for the default shot's pool of 626 caps); data only, so nothing recompiles, and a
+    frame's scene is its own drops whatever the frames before it.
+
+    `positions(frame, count)`: (flat float32 positions, flat normals or empty) of `count` drops,
+    the frame's first, then parked ones."""
+    mesh = DROPS_MESH_ID
+    full = {
+        name: np.array(params[f"{mesh}.{name}"])
+        for name in ("faces", "vertex_texcoords")
+        if f"{mesh}.{name}" in params and dr_width(params[f"{mesh}.{name}"]) > 0
+    }
+    per_drop = {name: len(array) // pool_size for name, array in full.items()}
+    has_normals = f"{mesh}.vertex_normals" in params and dr_width(params[f"{mesh}.vertex_normals"]) > 0
+    state = {"count": pool_size}
+
+    def stage(frame: FrameData) -> tuple[int, np.ndarray, np.ndarray]:
+        count = max(len(frame.radii), 1)
+        if count > pool_size:
+            raise ValueError(f"{len(frame.radii)} droplets do not fit a pool of {pool_size} drops")
+        return (count, *positions(frame, count))
+
+    def apply(staged: tuple[int, np.ndarray, np.ndarray]) -> None:
+        count, vertices, normals = staged
+        if count != state["count"]:  # the topology is a prefix of the pool's: drop k keeps its faces
+            for name, array in full.items():
+                set_buffer(params, f"{mesh}.{name}", array[: count * per_drop[name]])
+            state["count"] = count
+        set_buffer(params, f"{mesh}.vertex_positions", vertices)
+        if has_normals:
+            set_buffer(params, f"{mesh}.vertex_normals", normals)
+
+    return PoolUpdater(stage, apply, per_drop.get("faces", 0) // 3)

@@ -28,6 +28,7 @@ from .base import (
     park_centre,
     require,
     set_buffer,
+    trimmed_mesh_pool,
 )
 
 # Each droplet is the part of its drop above the surface only (model.md 5): a spherical cap of
@@ -333,17 +334,9 @@ class Caps(Geometry):
         return {DROPS_MESH_ID: mesh}
 
     def updater(self, shot: Shot, params, pool_size: int) -> PoolUpdater:
-        positions_key = f"{DROPS_MESH_ID}.vertex_positions"
         if not pool_size:
             return PoolUpdater(lambda frame: None, lambda staged: None)
-        require(params, positions_key)
+        require(params, f"{DROPS_MESH_ID}.vertex_positions")
         # The tessellation the pool was built with, read back from its buffers.
         tess = mesh_cap_tessellation(params, pool_size)
-
-        def apply(staged: tuple[np.ndarray, np.ndarray]) -> None:
-            positions, normals = staged
-            set_buffer(params, positions_key, positions)
-            if len(normals):
-                set_buffer(params, f"{DROPS_MESH_ID}.vertex_normals", normals)
-
-        return PoolUpdater(lambda frame: caps_positions(shot, frame, pool_size, tess), apply)
+        return trimmed_mesh_pool(params, pool_size, lambda frame, count: caps_positions(shot, frame, count, tess))
