@@ -190,7 +190,7 @@ def test_frame_updater_runs_on_a_pane(render_variant, pane_case):
     scene = mi.load_dict(scene_dict(s.shot, s.surface, first, pool_size=2, aovs=False))
     updater = FrameUpdater(s.shot, scene, pool_size=2)
     # No roughness, base colour or coat on glass: only where the water film is, and its surface.
-    assert updater.surface_keys == {FILM_KEY} and updater.film_key == FILM_KEY
+    assert updater.wetness_key is None and updater.film_key == FILM_KEY  # the film's one map
     updater.update(first)
 
 
