@@ -256,3 +256,38 @@ def test_the_updater_reads_the_pools_tessellation_back(render_variant):
         params = mi.traverse(caps_mesh(shot, 3, tess))
         named = {f"drops.{key}": params[key] for key in params.keys()}
         assert mesh_cap_tessellation(named, 3) == tess
+
+
+@pytest.mark.parametrize("geometry", ["caps", "mesh"])
+def test_a_merged_mesh_is_traced_with_the_frames_drops_alone(render_variant, geometry):
+    """The pool of 4 holds 3, then 1, then no drops: the mesh's buffers follow (one parked drop when
+    none is live), drop k keeps its triangles, and the drops render where they are either way."""
+    import drjit as dr
+    import mitsuba as mi
+
+    from pipeline.render.scene import scene_dict
+    from pipeline.render.update import FrameUpdater
+
+    if not dr.is_jit_v(mi.Float):
+        pytest.skip("scalar variants keep the whole pool (geometries.base.trimmed_mesh_pool)")
+    shot = small_shot(render={"droplet_geometry": geometry})
+    surface = build_surface(shot.surface)
+    frames = [
+        frame_of(shot, table(shot, [[0.3, 0.6], [0.5, 0.5], [0.7, 0.4]], [0.004] * 3)),
+        frame_of(shot, table(shot, [[0.5, 0.5]], [0.005])),
+        frame_of(shot, table(shot, np.zeros((0, 2)), np.zeros(0))),
+    ]
+    scene = mi.load_dict(scene_dict(shot, surface, frames[0], 4))
+    updater = FrameUpdater(shot, scene, 4)
+    mesh = next(s for s in scene.shapes() if s.id() == "drops")
+    per_drop = updater.faces_per_drop
+    assert per_drop == mesh.face_count() // 4 > 0
+    for frame, live in zip(frames, (3, 1, 1)):
+        updater.update(frame)
+        assert mesh.face_count() == live * per_drop
+        assert mesh.vertex_count() * 3 == dr.width(mi.traverse(scene)["drops.vertex_positions"])
+    # The live drop of frame 2 renders like the same drop in a pool of its own size.
+    updater.update(frames[1])
+    trimmed = np.array(mi.render(scene, spp=16, seed=3))[..., :3]
+    alone = render(shot.model_copy(), table(shot, [[0.5, 0.5]], [0.005]), spp=16, seed=3)
+    assert np.abs(trimmed - alone).max() < 1e-4

@@ -101,8 +101,15 @@ def trimmed_mesh_pool(params: Any, pool_size: int, positions: Callable[[FrameDat
     (11 ms of 14 for the default shot's pool of 626 caps); data only, so nothing recompiles, and a
     frame's scene is its own drops whatever the frames before it.
 
+    In scalar variants the buffers keep the whole pool (Mitsuba's ParameterMap cannot resize a
+    scalar buffer, and the BVH build is nothing beside a scalar render there).
+
     `positions(frame, count)`: (flat float32 positions, flat normals or empty) of `count` drops,
     the frame's first, then parked ones."""
+    import drjit as dr
+    import mitsuba as mi
+
+    trim = dr.is_jit_v(mi.Float)
     mesh = DROPS_MESH_ID
     full = {
         name: np.array(params[f"{mesh}.{name}"])
@@ -114,8 +121,8 @@ def trimmed_mesh_pool(params: Any, pool_size: int, positions: Callable[[FrameDat
     state = {"count": pool_size}
 
     def stage(frame: FrameData) -> tuple[int, np.ndarray, np.ndarray]:
-        count = max(len(frame.radii), 1)
-        if count > pool_size:
+        count = max(len(frame.radii), 1) if trim else pool_size
+        if len(frame.radii) > pool_size:
             raise ValueError(f"{len(frame.radii)} droplets do not fit a pool of {pool_size} drops")
         return (count, *positions(frame, count))
 
