@@ -1,8 +1,8 @@
 """Per-frame in-place updates of one loaded scene (platform.md: never reload per frame).
 
 `FrameUpdater` moves the drop pool (through the shot's geometry, `geometries`) and swaps the
-wetness map (that every wet parameter of the surface mixes by, `wetmix`; on a pane, the film's
-maps) through `mi.traverse` / `params.update()`:
+wetness map (that every wet parameter of the surface mixes by, `wetmix`; on a pane, the water film's
+(coverage, slopes) map of the `wetglass` BSDF) through `mi.traverse` / `params.update()`:
 data, not code, so nothing recompiles after frame 1. An update is staged in numpy first
 (`stage`, which the renderer runs on its I/O thread while the previous frame renders), then
 applied to the scene (`apply`).
@@ -25,8 +25,10 @@ from .scene import SURFACE_ID
 
 # The wetness bitmap the surface's `wetmix` textures share: listed once, under the first of them.
 WETNESS_SUFFIX = ".wetness.data"
-FILM_KEY = f"{SURFACE_ID}.bsdf.weight.data"  # pane: where the glass is wet (trail.pane_film)
-FILM_NORMALS_KEY = f"{SURFACE_ID}.bsdf.bsdf_1.normalmap.data"
+# pane: the water film's (coverage, dh/du, dh/dv) of the wetglass BSDF (trail.pane_film), directly
+# on the surface or under the normal map of patterned glass.
+FILM_KEY = f"{SURFACE_ID}.bsdf.film.data"
+FILM_KEY_RELIEF = f"{SURFACE_ID}.bsdf.nested_bsdf.film.data"
 
 
 def wetness_key(params) -> str | None:
@@ -55,15 +57,16 @@ class FrameUpdater:
         self.params = mi.traverse(scene)
         self.pool_size = pool_size
         self.geometry = geometry_for(shot)
-        # A pane (thin glass) has no wet material: there the film's maps are swapped instead.
+        # A pane (thin glass) has no wet material: there the film's map is swapped instead.
         self.wetness_key = wetness_key(self.params)
         if shot.surface.material == "opaque" and self.wetness_key is None:
             raise KeyError(f"scene has no parameter {SURFACE_ID}.bsdf...{WETNESS_SUFFIX}")
-        film = (FILM_KEY, FILM_NORMALS_KEY) if shot.surface.material == "pane" and shot.trail.pane_film > 0 else ()
-        for key in film:
-            if key not in self.params:
-                raise KeyError(f"scene has no parameter {key!r}")
-        self.film_keys = film
+        wet_pane = shot.surface.material == "pane" and shot.trail.pane_film > 0
+        self.film_key = next((k for k in (FILM_KEY, FILM_KEY_RELIEF) if k in self.params), None)
+        if wet_pane and self.film_key is None:
+            raise KeyError(f"scene has no parameter {FILM_KEY!r} (a wet pane's film)")
+        if not wet_pane:
+            self.film_key = None
         self._pool = self.geometry.updater(shot, self.params, pool_size)
         self.faces_per_drop = self._pool.faces_per_drop
         self.seconds = {"update pool": 0.0, "upload maps": 0.0}
@@ -77,9 +80,8 @@ class FrameUpdater:
         maps = {}
         if self.wetness_key is not None:
             maps[self.wetness_key] = to_mitsuba_rows(frame.wetness)
-        if self.film_keys and frame.film is not None:
-            maps[FILM_KEY] = to_mitsuba_rows(frame.film)
-            maps[FILM_NORMALS_KEY] = to_mitsuba_rows(frame.film_normals)
+        if self.film_key is not None and frame.film is not None:
+            maps[self.film_key] = to_mitsuba_rows(frame.film)
         return Staged(self._pool.stage(frame), maps)
 
     def apply(self, staged: Staged) -> None:
