@@ -61,12 +61,9 @@ class FrameUpdater:
         self.wetness_key = wetness_key(self.params)
         if shot.surface.material == "opaque" and self.wetness_key is None:
             raise KeyError(f"scene has no parameter {SURFACE_ID}.bsdf...{WETNESS_SUFFIX}")
+        # A wet pane's film map; None where the pane was built without one (plain glass).
         wet_pane = shot.surface.material == "pane" and shot.trail.pane_film > 0
-        self.film_key = next((k for k in (FILM_KEY, FILM_KEY_RELIEF) if k in self.params), None)
-        if wet_pane and self.film_key is None:
-            raise KeyError(f"scene has no parameter {FILM_KEY!r} (a wet pane's film)")
-        if not wet_pane:
-            self.film_key = None
+        self.film_key = next((k for k in (FILM_KEY, FILM_KEY_RELIEF) if k in self.params), None) if wet_pane else None
         self._pool = self.geometry.updater(shot, self.params, pool_size)
         self.faces_per_drop = self._pool.faces_per_drop
         self.seconds = {"update pool": 0.0, "upload maps": 0.0}
@@ -80,7 +77,9 @@ class FrameUpdater:
         maps = {}
         if self.wetness_key is not None:
             maps[self.wetness_key] = to_mitsuba_rows(frame.wetness)
-        if self.film_key is not None and frame.film is not None:
+        if frame.film is not None:
+            if self.film_key is None:
+                raise ValueError("a frame with a pane film for a pane built without one (pane_bsdf without a frame)")
             maps[self.film_key] = to_mitsuba_rows(frame.film)
         return Staged(self._pool.stage(frame), maps)
 
