@@ -18,9 +18,11 @@ from ..texels import longer_side_shape
 # y along +v from the bottom edge, a the contact radius.
 SEGMENT_FIELDS = 5
 STRIPE = 4  # rows per stripe when stamping in parallel
-# numba fast-math for the kernels: reciprocals and fused multiply-adds only, so results stay
-# deterministic (no reassociation, NaN and infinity keep their meaning).
-FASTMATH = {"arcp", "contract"}
+# The kernels' numba fastmath flags: none, IEEE arithmetic. With fused multiply-adds allowed
+# ("contract"), a kernel compiled in the process and the same kernel loaded from numba's cache
+# rounded differently (the default shot's frames 6-48 differed by 1e-16 .. 1e-15 between a fresh
+# clone's first run and every later one); strict arithmetic costs nothing measurable here.
+FASTMATH = False
 
 
 def trail_shape(size: tuple[float, float], resolution: int) -> tuple[int, int]:

@@ -432,3 +432,31 @@ def test_the_render_draws_the_shrinking_drop_smaller():
     maps = build_surface(shot.surface).maps()
     spheres = [frame_data(shot, maps, t, sim.wetness).radii[0] for t in (tables[0], tables[-1])]
     assert spheres[1] < 0.9 * spheres[0]
+
+
+@pytest.mark.slow
+def test_a_fresh_compile_and_a_cache_load_give_the_same_bytes(tmp_path):
+    """The first run of a fresh checkout compiles the numba kernels, every later run loads them from
+    numba's cache: both must simulate the same bytes (with fused multiply-adds allowed they did not:
+    the default shot's frame 6 differed in the last bit). Each run is its own process with its own
+    cache folder: empty for the first, the one it filled for the second."""
+    import os
+    import subprocess
+    import sys
+
+    from pipeline.testing.checkout import scenes_dir
+
+    shot = tmp_path / "default.toml"
+    text = (scenes_dir() / "default.toml").read_text()
+    shot.write_text(text.replace("frames = 48", "frames = 8", 1))
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    outputs = []
+    for run in ("compiled", "cached"):
+        out = tmp_path / run
+        subprocess.run(
+            [sys.executable, "-m", "pipeline", "simulate", str(shot), "--out", str(out)],
+            env=env, check=True, capture_output=True,
+        )
+        outputs.append({p.name: p.read_bytes() for p in sorted((out / "sim").glob("droplets.*.npz"))})
+    assert any((tmp_path / "numba").rglob("*.nbc")), "the first run wrote no numba cache"
+    assert len(outputs[0]) == 8 and outputs[0] == outputs[1]
