@@ -140,7 +140,7 @@ class SurfaceMaps:
     """Dry roughness (alpha) map, float32 (H, W), from surface.roughness_map; None: trail.dry_roughness."""
     wettability: np.ndarray | None = None
     """Panes: the pinning field's cos(theta_r) in standard deviations from its mean, float32 (H', W'),
-    its own resolution (sim/wettability.exr; model.md 4.13, 6); None: no field (or not a pane)."""
+    at the trail map's texels (sim/wettability.exr; model.md 4.13, 6); None: no field (or not a pane)."""
 
 
 def write_surface_maps(paths: ShotPaths, maps: SurfaceMaps) -> None:

@@ -116,26 +116,10 @@ def _pane_film(shot: Shot, surface: SurfaceMaps, wetness: np.ndarray) -> np.ndar
     if shot.surface.material != "pane" or shot.trail.pane_film <= 0:
         return None
     field = getattr(surface, "wettability", None)
-    if field is not None:
-        field = _field_at(field, wetness.shape)
+    if field is not None:  # written at the wetness map's texels; resampled only for a hand-made folder
+        field = resample_to(field, wetness.shape)
     film = residue_film(wetness, field, shot.trail.pane_breakup)
     return pane_film_map(film, shot.surface.size, shot.trail.pane_film)
-
-
-# The last field resampled to the wetness map (the field is the shot's, the same every frame):
-# (field, shape, result); resampling it was 23 ms of a window_rain frame's 54 ms of film work.
-_FIELD_CACHE: list[tuple[np.ndarray, tuple[int, int], np.ndarray]] = []
-
-
-def _field_at(field: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
-    """`resample_to(field, shape)`, reused while the same field object and shape come back."""
-    cached = _FIELD_CACHE[0] if _FIELD_CACHE else None
-    if cached is not None and cached[0] is field and cached[1] == shape:
-        return cached[2]
-    result = resample_to(np.asarray(field, np.float32), shape)
-    result.setflags(write=False)
-    _FIELD_CACHE[:] = [(field, shape, result)]
-    return result
 
 
 def resample_to(field: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

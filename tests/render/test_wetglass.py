@@ -415,9 +415,12 @@ def test_a_pane_simulation_writes_the_pinning_field_once(tmp_path):
     simulate_shot(shot, paths)
     sim = make_simulation(shot, build_surface(shot.surface, seed=shot.shot.seed))
     z = read_surface_maps(paths).wettability
-    expected = (sim._cos_r - sim.params.cosr_mean) / sim.params.cosr_sd  # the field the drops felt
-    np.testing.assert_allclose(z, expected, atol=1e-6)
-    assert abs(float(z.mean())) < 1e-6 and float(z.std()) == pytest.approx(1.0, abs=1e-5)
+    from pipeline.texels import resample_bilinear
+
+    field = (sim._cos_r - sim.params.cosr_mean) / sim.params.cosr_sd  # the field the drops felt
+    assert abs(float(field.mean())) < 1e-6 and float(field.std()) == pytest.approx(1.0, abs=1e-5)
+    assert z.shape == sim.wetness.shape  # at the wetness map's texels, read beside each frame as it is
+    np.testing.assert_allclose(z, resample_bilinear(field, sim.wetness.shape), atol=1e-6)
     assert "encoding" in read_exr(paths.wettability)[1]
     opaque = ShotPaths(tmp_path / "opaque")
     simulate_shot(shot.with_overrides("surface", material="opaque"), opaque)

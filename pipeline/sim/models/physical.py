@@ -29,6 +29,7 @@ import numpy as np
 
 from ...geometry import AIR_DENSITY, WATER_DENSITY, cap_volume, contact_radius_from_mass, droplet_mass
 from ...io.simframes import Column
+from ...texels import resample_bilinear
 from .. import fields
 from ..fields import dry_in_place, footprint_bumpiness, rain_arrivals
 from ..merging import merge_overlapping
@@ -479,10 +480,12 @@ class PhysicalSimulation(ModelSimulation):
         self._stamp_spots(s.x, s.y, s.radius)
 
     def wettability(self) -> np.ndarray | None:
-        """(cos theta_r - mean) / sd of the pinning field (4.13), float32; None without the field."""
+        """(cos theta_r - mean) / sd of the pinning field (4.13) at the wetness map's texels, float32
+        (the render reads it beside every frame's wetness); None without the field."""
         if not self.params.hetero:
             return None
-        return ((self._cos_r - self.params.cosr_mean) / self.params.cosr_sd).astype(np.float32)
+        z = (self._cos_r - self.params.cosr_mean) / self.params.cosr_sd
+        return resample_bilinear(z, self.wetness.shape).astype(np.float32)
 
     def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
         """Rows (x0, y0, x1, y1, a[, half width]). Two maps (section 6): `wetted`, the ground the contact
