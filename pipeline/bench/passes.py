@@ -63,7 +63,6 @@ def _pass_seconds(shot, renderer, frames, spp: int) -> dict[str, float]:
     """Seconds per frame of the ID pass, and of motion vectors and Cryptomatte given it."""
     import drjit as dr
 
-    from ..render.idpass import frame_samples
     from ..render.outputs import OUTPUTS, FrameContext
 
     out = {"id": 0.0, "motion": 0.0, "crypto": 0.0}
@@ -74,7 +73,7 @@ def _pass_seconds(shot, renderer, frames, spp: int) -> dict[str, float]:
             neighbour=renderer.frame_data, plan=getattr(renderer, "plan", None),
         )
         for key, step in (
-            ("id", lambda ctx=ctx: (frame_samples(ctx), dr.sync_thread())),  # drjit launches asynchronously
+            ("id", lambda ctx=ctx: (ctx.primary_samples(), dr.sync_thread())),  # drjit launches asynchronously
             ("motion", lambda ctx=ctx: OUTPUTS["motion"].compute(ctx)),
             ("crypto", lambda ctx=ctx: (OUTPUTS["cryptomatte"].compute(ctx), OUTPUTS["cryptomatte"].header(ctx))),
         ):

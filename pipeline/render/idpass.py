@@ -103,17 +103,6 @@ def trace_primary(scene: mi.Scene, pane: bool, faces_per_drop: int, n: int = ID_
     return PrimarySamples(width, height, n, p, label)
 
 
-def frame_samples(ctx) -> PrimarySamples:
-    """The ID pass of the frame a FrameContext is at, traced once and shared by the outputs that
-    read it (motion vectors and Cryptomatte)."""
-    cached = getattr(ctx, "_primary_samples", None)
-    if cached is None:
-        renderer = ctx.renderer
-        cached = trace_primary(renderer.scene, ctx.shot.surface.material == "pane", renderer.updater.faces_per_drop)
-        ctx._primary_samples = cached
-    return cached
-
-
 def live_drops(table: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(ids, positions) of a droplet table's live drops in pool-slot order (the order the scene
     places them: render/frame.py keeps the table's order of the live rows)."""

@@ -44,6 +44,7 @@ class FrameContext:
     plan: RenderPlan
     """The shot's render plan (pool size, tessellation), the same for every frame and batch."""
     _denoised: np.ndarray | None = field(default=None, repr=False)
+    _primary: Any = field(default=None, repr=False)
     denoise_seconds: float = 0.0
     """Time spent in `denoised()` (guides and OIDN), 0 when nothing asked for it."""
 
@@ -63,6 +64,18 @@ class FrameContext:
             self._denoised = denoise(self.image[..., :3], albedo, normal)
             self.denoise_seconds += time.perf_counter() - start
         return self._denoised
+
+
+    def primary_samples(self):
+        """The frame's ID pass (`idpass.PrimarySamples`: 4 x 4 primary rays per pixel, what each first
+        meets), traced once and shared by the outputs that read it (motion vectors, Cryptomatte)."""
+        if self._primary is None:
+            from ..idpass import trace_primary
+
+            renderer = self.renderer
+            pane = self.shot.surface.material == "pane"
+            self._primary = trace_primary(renderer.scene, pane, renderer.updater.faces_per_drop)
+        return self._primary
 
 
 class Output:

@@ -41,9 +41,8 @@ class Cryptomatte(Output):
 
     def compute(self, ctx: FrameContext) -> dict[str, np.ndarray]:
         from ..cryptomatte import cryptomatte_channels
-        from ..idpass import frame_samples
 
-        return cryptomatte_channels(frame_samples(ctx).labels(), self._names(ctx))
+        return cryptomatte_channels(ctx.primary_samples().labels(), self._names(ctx))
 
     def header(self, ctx: FrameContext) -> dict[str, Any]:
         from ..cryptomatte import cryptomatte_header

@@ -23,7 +23,7 @@ class Motion(Output):
 
     def compute(self, ctx: FrameContext) -> dict[str, np.ndarray]:
         from ...io.simframes import read_droplets
-        from ..idpass import frame_samples, live_drops
+        from ..idpass import live_drops
         from ..motion import displacements, motion_vectors
 
         sim = ctx.renderer.sim
@@ -35,7 +35,7 @@ class Motion(Output):
 
         forward = displacements(ids, positions, table(ctx.frame + 1))
         backward = displacements(ids, positions, table(ctx.frame - 1))
-        return motion_vectors(frame_samples(ctx), ctx.shot, forward, backward)
+        return motion_vectors(ctx.primary_samples(), ctx.shot, forward, backward)
 
     def header(self, ctx: FrameContext):
         return {"motionVectors": "forward/backward.u/v: pixels to the next/previous frame, u right, v up"}
