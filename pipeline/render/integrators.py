@@ -22,6 +22,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from .plugins import register_python_plugin
+
 NAME = "droplet_path"
 # Droplet interfaces a shadow ray may pass: 2 per droplet (in and out), a few overlapping drops.
 SHADOW_PASSES = 6
@@ -177,16 +179,9 @@ class DropletPathIntegrator(mi.SamplingIntegrator):
         return f"DropletPathIntegrator[max_depth={self.max_depth}]"
 
 
-_registered: set[str] = set()
-
-
 def register() -> str:
     """Register `droplet_path` for the current variant (idempotent); returns the plugin name."""
-    variant = mi.variant()
-    if variant not in _registered:
-        mi.register_integrator(NAME, lambda props: DropletPathIntegrator(props))
-        _registered.add(variant)
-    return NAME
+    return register_python_plugin("integrator", NAME, lambda: DropletPathIntegrator)
 
 
 def stratified_primary_rays(sensor, n: int):

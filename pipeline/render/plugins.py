@@ -3,6 +3,7 @@ in our row convention (model.md 2: row 0 of our maps is v = 1)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import mitsuba as mi
@@ -35,3 +36,19 @@ def bitmap(data: np.ndarray, raw: bool) -> dict[str, Any]:
         # Clamp like the simulation's sampler: edge texels extend, nothing wraps.
         "wrap_mode": "clamp",
     }
+
+
+_REGISTERED: set[tuple[str, str]] = set()
+
+
+def register_python_plugin(kind: str, name: str, make_class: Callable[[], type]) -> str:
+    """Register our Python plugin `name` of `kind` ("bsdf", "texture", "integrator") for the current
+    variant, once per variant; returns `name`. `make_class()` gives the class to register: a
+    Python plugin derives from the current variant's base class (one made under another variant
+    would be called with the wrong types)."""
+    variant = mi.variant()
+    if (name, variant) not in _REGISTERED:
+        plugin = make_class()
+        getattr(mi, f"register_{kind}")(name, lambda props: plugin(props))
+        _REGISTERED.add((name, variant))
+    return name

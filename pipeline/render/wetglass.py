@@ -34,6 +34,8 @@ from __future__ import annotations
 import drjit as dr
 import mitsuba as mi
 
+from .plugins import register_python_plugin
+
 NAME = "wetglass"
 # Below this cosine between the incoming light and the film's tilted top the facet is turned away
 # from the light (grazing light on a steep bead): the film's top is then taken as flat.
@@ -252,14 +254,6 @@ def bsdf_class() -> type:
     return WetGlass
 
 
-_registered: set[str] = set()
-
-
 def register() -> str:
     """Register `wetglass` for the current variant (idempotent); returns the plugin name."""
-    variant = mi.variant()
-    if variant not in _registered:
-        cls = bsdf_class()
-        mi.register_bsdf(NAME, lambda props: cls(props))
-        _registered.add(variant)
-    return NAME
+    return register_python_plugin("bsdf", NAME, bsdf_class)

@@ -15,6 +15,8 @@ from typing import Any
 import drjit as dr
 import mitsuba as mi
 
+from .plugins import register_python_plugin
+
 NAME = "wetmix"
 
 
@@ -71,14 +73,6 @@ def _wetmix_class() -> type:
     return WetMix
 
 
-_registered: set[str] = set()
-
-
 def register() -> str:
     """Register `wetmix` for the current variant (idempotent); returns the plugin name."""
-    variant = mi.variant()
-    if variant not in _registered:
-        plugin = _wetmix_class()
-        mi.register_texture(NAME, lambda props: plugin(props))
-        _registered.add(variant)
-    return NAME
+    return register_python_plugin("texture", NAME, _wetmix_class)
