@@ -100,7 +100,8 @@ class SurfaceSection(_Section):
     """PBR set: grey roughness image (alpha); replaces trail.dry_roughness; needs base_color."""
     material: Literal["opaque", "pane"] = "opaque"
     """Render: `opaque` (the textured principled surface) or `pane`, a thin glass sheet seen through
-    (thin dielectric, patterned by the normal map; the trail maps do not apply; see [background])."""
+    (thin dielectric, patterned by the normal map; the wet trail is a water film on it, `trail.pane_film`;
+    see [background])."""
     pane_ior: float = Field(1.5, ge=1.0, le=3.0)
     """Render, pane: index of refraction of the glass (sets its reflectance; window glass 1.5)."""
 

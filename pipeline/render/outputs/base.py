@@ -38,7 +38,7 @@ class FrameContext:
     image: np.ndarray
     """(H, W, C) float32: the beauty R G B A, then the AOVs when render.aovs (`aov`)."""
     frame_data: FrameData
-    """This frame's droplets and trail maps, as the scene was updated from them."""
+    """This frame's droplets and wetness (a pane: its film), as the scene was updated from them."""
     neighbour: Callable[[int], FrameData]
     """FrameData of any other frame of the shot (read from the simulation; e.g. frame +- 1)."""
     plan: RenderPlan
