@@ -109,8 +109,11 @@ def trimmed_mesh_pool(params: Any, pool_size: int, positions: Callable[[FrameDat
     import drjit as dr
     import mitsuba as mi
 
-    trim = dr.is_jit_v(mi.Float)
+    if not pool_size:  # no mesh was built (an empty mesh cannot be traced)
+        return PoolUpdater(lambda frame: None, lambda staged: None)
     mesh = DROPS_MESH_ID
+    require(params, f"{mesh}.vertex_positions")
+    trim = dr.is_jit_v(mi.Float)
     full = {
         name: np.array(params[f"{mesh}.{name}"])
         for name in ("faces", "vertex_texcoords")

@@ -134,6 +134,7 @@ def sizes_cap_tessellation(pixels: np.ndarray) -> CapTessellation:
 def mesh_cap_tessellation(params, pool_size: int) -> CapTessellation:
     """The tessellation a loaded caps pool was built with, read back from its buffers: per cap
     V = (rings + 1) segments + 2 vertices and F = 2 rings segments triangles."""
+    require(params, f"{DROPS_MESH_ID}.vertex_positions")
     nv = dr_width(params[f"{DROPS_MESH_ID}.vertex_positions"]) // 3 // pool_size
     nf = dr_width(params[f"{DROPS_MESH_ID}.faces"]) // 3 // pool_size
     segments = nv - 2 - nf // 2
@@ -334,9 +335,6 @@ class Caps(Geometry):
         return {DROPS_MESH_ID: mesh}
 
     def updater(self, shot: Shot, params, pool_size: int) -> PoolUpdater:
-        if not pool_size:
-            return PoolUpdater(lambda frame: None, lambda staged: None)
-        require(params, f"{DROPS_MESH_ID}.vertex_positions")
-        # The tessellation the pool was built with, read back from its buffers.
-        tess = mesh_cap_tessellation(params, pool_size)
+        # The tessellation the pool was built with, read back from its buffers (no pool: no mesh).
+        tess = mesh_cap_tessellation(params, pool_size) if pool_size else None
         return trimmed_mesh_pool(params, pool_size, lambda frame, count: caps_positions(shot, frame, count, tess))

@@ -10,7 +10,7 @@ import numpy as np
 
 from ...config import Shot
 from ..frame import FrameData
-from .base import DROPS_MESH_ID, PARK_RADIUS, Geometry, PoolUpdater, park_centre, require, trimmed_mesh_pool
+from .base import DROPS_MESH_ID, PARK_RADIUS, Geometry, PoolUpdater, park_centre, trimmed_mesh_pool
 
 # Low-poly sphere per droplet: rings x segments (144 triangles), flat-shaded. Smooth vertex
 # normals were tried: on a dielectric they disagree with the geometry, paths get trapped
@@ -71,9 +71,6 @@ class Mesh(Geometry):
         return {DROPS_MESH_ID: mesh}
 
     def updater(self, shot: Shot, params, pool_size: int) -> PoolUpdater:
-        if not pool_size:
-            return PoolUpdater(lambda frame: None, lambda staged: None)
-        require(params, f"{DROPS_MESH_ID}.vertex_positions")
         parked = park_centre(shot)
         return trimmed_mesh_pool(
             params, pool_size, lambda frame, count: (mesh_positions(frame, count, parked), np.zeros(0, np.float32))
