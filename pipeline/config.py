@@ -55,6 +55,8 @@ SIMULATION_VERSION = 3
 # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights; 4: the wet
 # material mixed by W per lookup (wetmix), drop meshes cut to the frame's drops, the wet pane (wetglass).
 RENDER_VERSION = 4
+# render.split's own version: its frames render again when its sampling changes, the others keep their key.
+SPLIT_VERSION = 2
 
 
 class ShotError(InputError):
@@ -711,6 +713,8 @@ class Shot(_Section):
                 del data["render"][key]
         if self.render.noise_threshold is None:  # min_spp is read only by adaptive sampling
             del data["render"]["noise_threshold"], data["render"]["min_spp"]
+        if self.render.split:  # its branches draw their samples in another order than at first
+            data["split_version"] = SPLIT_VERSION
         if self.render.aovs:  # Z became planar (was the ray distance): such frames render again
             data["depth"] = "planar"
         data["surface"] = {k: dumped["surface"][k] for k in _RENDER_SURFACE_KEYS}

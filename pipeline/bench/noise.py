@@ -66,7 +66,10 @@ def reference(shot, sim: ShotPaths, frame: int, variant: str, spp: int = REFEREN
     from ..render.loop import ShotRenderer, frame_keys
     from ..render.plan import render_plan
 
-    ref_shot = shot.with_overrides("render", sampler="independent", spp=spp, denoise=False, clamp=None)
+    # Split at the drops and the pane (unbiased, tests/render/test_split.py): without it the
+    # reference's own noise on window_rain is as large as a 64 spp split frame's error.
+    ref_shot = shot.with_overrides("render", sampler="independent", spp=spp, denoise=False, clamp=None,
+                                   split=shot.render.transparent_shadows, noise_threshold=None)
     plan = render_plan(ref_shot, sim)
     key = frame_keys(ref_shot, sim, plan).render
     path = cache_dir() / f"{shot.shot.name}-{key}-{frame:04d}.npz"

@@ -39,6 +39,20 @@ def _mis_weight(pdf_a, pdf_b):
     return dr.select(dr.isfinite(w), w, 0.0)
 
 
+def _black_emitters(scene: mi.Scene) -> list:
+    """ShapePtrs of the emitting shapes whose surface is black `diffuse` (Mitsuba's default for an
+    area light; the studio window and the backplate say so): they emit and reflect nothing."""
+    black = []
+    for shape in scene.shapes():
+        bsdf = shape.bsdf()
+        if not shape.is_emitter() or bsdf is None or not str(bsdf).startswith("SmoothDiffuse"):
+            continue
+        params = mi.traverse(bsdf)
+        if "reflectance.value" in params and float(np.max(np.array(params["reflectance.value"]))) == 0.0:
+            black.append(mi.ShapePtr(shape))
+    return black
+
+
 def _is_droplet(si: mi.SurfaceInteraction3f, ray: mi.Ray3f, surface=None):
     """Hits on something light passes straight through: the drops, and a glass pane unless
     `surface` (the surface's ShapePtr) is given. Shadow rays let both through (the pane with the
@@ -108,32 +122,45 @@ class DropletPath:
         the transmitted ones by theirs (each branch samples only its own lobes: the BSDF context's
         type mask), instead of one chosen at random. Both weights sum to the BSDF's energy, so the
         estimate is unbiased; the noise of that choice (a bright reflection reached by one sample
-        in twelve) is gone at the cost of a second path where the split happens."""
+        in twelve) is gone at the cost of a second path where the split happens.
+
+        The reflected branch (mostly one segment: to the room behind the camera) is traced on its
+        own; the transmitted one goes on in the same path loop as every unsplit lane, which starts
+        from the camera ray's hit found here rather than intersecting it again."""
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
         bsdf = si.bsdf(ray)
         flags = bsdf.flags()
         split = (active & si.is_valid() & mi.has_flag(flags, mi.BSDFFlags.DeltaReflection)
                  & mi.has_flag(flags, mi.BSDFFlags.DeltaTransmission) & ~mi.has_flag(flags, mi.BSDFFlags.Smooth))
-        zero = mi.Spectrum(0.0)
-        L, valid_ray = self.trace(scene, sampler, ray, active & ~split)  # the rest: as without splitting
+        branches = []
         for lobe in (mi.BSDFFlags.DeltaReflection, mi.BSDFFlags.DeltaTransmission):
             ctx = mi.BSDFContext()
             ctx.type_mask = +lobe
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(split), sampler.next_2d(split), split)
-            go = split & (bs.pdf > 0)
-            L_branch, _ = self.trace(
-                scene, sampler, si.spawn_ray(si.to_world(bs.wo)), go, beta=dr.select(go, weight, zero),
-                eta=dr.select(go, bs.eta, 1.0), depth=mi.UInt32(1), prev_si=si, prev_bsdf_pdf=bs.pdf,
-                through_drop=mi.has_flag(bs.sampled_type, mi.BSDFFlags.DeltaTransmission),
-            )
-            L += dr.select(go, L_branch, zero)
-        return L, valid_ray | split
+            branches.append((split & (bs.pdf > 0), bs, weight))
+        (go_r, bs_r, weight_r), (go_t, bs_t, weight_t) = branches
+        zero = mi.Spectrum(0.0)
+        L_reflected, _ = self.trace(
+            scene, sampler, si.spawn_ray(si.to_world(bs_r.wo)), go_r, beta=dr.select(go_r, weight_r, zero),
+            eta=dr.select(go_r, bs_r.eta, 1.0), depth=mi.UInt32(1), prev_si=si, prev_bsdf_pdf=bs_r.pdf,
+            through_drop=mi.Bool(False),
+        )
+        unsplit = active & ~split
+        L, valid_ray = self.trace(
+            scene, sampler, dr.select(go_t, si.spawn_ray(si.to_world(bs_t.wo)), mi.Ray3f(ray)), unsplit | go_t,
+            beta=dr.select(go_t, weight_t, mi.Spectrum(1.0)), eta=dr.select(go_t, bs_t.eta, 1.0),
+            depth=dr.select(go_t, mi.UInt32(1), mi.UInt32(0)),
+            prev_si=dr.select(go_t, si, dr.zeros(mi.SurfaceInteraction3f)),
+            prev_bsdf_pdf=dr.select(go_t, bs_t.pdf, 1.0), through_drop=go_t, first_hit=(si, unsplit),
+        )
+        return L + dr.select(go_r, L_reflected, zero), valid_ray | split
 
     @dr.syntax
     def trace(self, scene, sampler, ray, active, beta=None, eta=None, depth=None, prev_si=None,
-              prev_bsdf_pdf=None, through_drop=None):
+              prev_bsdf_pdf=None, through_drop=None, first_hit=None):
         """(L, valid): the path from `ray`; the keywords continue a path whose previous vertex was
-        a delta one (`prev_si`, at `depth`, throughput `beta`), as sample_split's branches do."""
+        a delta one (`prev_si`, at `depth`, throughput `beta`), as sample_split's branches do;
+        `first_hit` = (si, known): `ray`'s hit where `known`, not intersected again."""
         bsdf_ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
         L = mi.Spectrum(0.0)
@@ -150,9 +177,19 @@ class DropletPath:
         through_drop = mi.Bool(False) if through_drop is None else mi.Bool(through_drop)
         smooth_p = mi.Point3f(0.0)  # that vertex's position and the pdf of its BSDF sample
         smooth_pdf = mi.Float(0.0)
+        known_si, known = (None, None) if first_hit is None else (first_hit[0], mi.Bool(first_hit[1]))
+
+        # A path ends on a light that reflects nothing (the backplate, the studio window: black
+        # diffuse), without the shadow ray and the bounce its surface would still be given.
+        black_lights = _black_emitters(scene)
 
         while active:
-            si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0))
+            if dr.hint(first_hit is None, mode="scalar"):
+                si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0))
+            else:
+                si = dr.select(known, known_si, scene.ray_intersect(
+                    ray, ray_flags=mi.RayFlags.All, coherent=(depth == 0), active=~known))
+                known = mi.Bool(False)
 
             # Emitter hit by BSDF sampling (MIS against the previous vertex's emitter sample).
             ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
@@ -171,6 +208,8 @@ class DropletPath:
             L = dr.fma(beta, ds.emitter.eval(si, prev_bsdf_pdf > 0) * mis_bsdf, L)
 
             active_next = ((depth + 1) < self.max_depth) & si.is_valid()
+            for light in black_lights:
+                active_next &= si.shape != light
             bsdf = si.bsdf(ray)
 
             # Emitter sampling with transparent shadows.

@@ -82,3 +82,32 @@ def test_split_is_in_the_render_key_only_when_on_and_needs_droplet_path():
     assert base.render_key("s") != base.with_overrides("render", split=True).render_key("s")
     with pytest.raises((ShotError, ValueError), match="split"):
         parse_shot({"shot": {"name": "k"}, "render": {"split": True, "transparent_shadows": False}})
+
+
+def test_paths_end_only_on_lights_that_reflect_nothing(tmp_path, render_variant):
+    """The window and the backplate (black diffuse) end a path; a light that also reflects does not."""
+    if not render_variant.startswith("llvm"):
+        pytest.skip("droplet_path runs in the JIT variants")
+    import mitsuba as mi
+
+    from pipeline.render.integrators import _black_emitters
+
+    from pipeline.config import load_shot
+    from pipeline.io.simframes import ShotPaths
+    from pipeline.render.loop import ShotRenderer
+    from pipeline.testing.checkout import scenes_dir
+
+    renderer(tmp_path, render_variant, pane=True)  # writes tiny.toml and its simulation
+    street = scenes_dir() / "backplates" / "street.png"
+    shot_file = tmp_path / "street.toml"
+    shot_file.write_text(f'{(tmp_path / "tiny.toml").read_text()}\n[background]\nimage = "{street}"\n')
+    r = ShotRenderer(load_shot(shot_file).with_overrides("render", resolution=(96, 54)), ShotPaths(tmp_path / "sim"),
+                     [2], render_variant)
+    ends = {str(p) for p in _black_emitters(r.scene)}
+    by_id = {s.id(): str(mi.ShapePtr(s)) for s in r.scene.shapes()}
+    assert {by_id["window"], by_id["background"]} <= ends, by_id
+    assert by_id["surface"] not in ends
+    grey = mi.load_dict({"type": "scene", "lamp": {
+        "type": "rectangle", "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 1.0}},
+        "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}}})
+    assert _black_emitters(grey) == []
