@@ -90,10 +90,9 @@ def test_paths_end_only_on_lights_that_reflect_nothing(tmp_path, render_variant)
         pytest.skip("droplet_path runs in the JIT variants")
     import mitsuba as mi
 
-    from pipeline.render.integrators import _black_emitters
-
     from pipeline.config import load_shot
     from pipeline.io.simframes import ShotPaths
+    from pipeline.render.integrators import _black_emitters
     from pipeline.render.loop import ShotRenderer
     from pipeline.testing.checkout import scenes_dir
 
