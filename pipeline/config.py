@@ -356,10 +356,11 @@ class RenderSection(_Section):
     """Firefly clamp: a path sample's RGB radiance is scaled down so its largest channel is at most
     this (biased: energy is lost; named in the frame header). None: unbiased. Needs
     transparent_shadows (droplet_path does the clamping)."""
-    split: bool = False
+    split: bool = True
     """Split a camera path where it first meets a drop or the pane: follow both the reflected and
     the refracted light, each weighted by its Fresnel energy, instead of one at random (unbiased;
-    less noise on drops and glass for a second path there). Needs transparent_shadows (droplet_path)."""
+    about half the noise on drops and glass for a second path there; docs/rendering.md). It is
+    droplet_path's: with transparent_shadows = false, or in the scalar variant, it is off."""
     noise_threshold: float | None = Field(None, gt=0, le=1)
     """Adaptive sampling (docs/rendering.md, samples where the noise is): a tile of pixels stops
     sampling once every pixel's estimated noise (the standard error of its mean luminance over the
@@ -369,14 +370,17 @@ class RenderSection(_Section):
     min_spp: int = Field(32, ge=2, le=1_000_000)
     """With noise_threshold: the samples every pixel gets before its noise is first estimated."""
 
+    @property
+    def splits(self) -> bool:
+        """Whether camera paths split (render.split where droplet_path renders)."""
+        return self.split and self.transparent_shadows
+
     @model_validator(mode="after")
     def _consistent(self) -> RenderSection:
         if self.ray_depth and not self.aovs:
             raise ValueError("ray_depth is written beside Z, which needs aovs = true")
         if self.clamp is not None and not self.transparent_shadows:
             raise ValueError("clamp: needs transparent_shadows = true (the clamp is droplet_path's)")
-        if self.split and not self.transparent_shadows:
-            raise ValueError("split: needs transparent_shadows = true (the splitting is droplet_path's)")
         if self.noise_threshold is not None and self.min_spp > self.spp:
             raise ValueError(f"min_spp ({self.min_spp}) is more than spp ({self.spp}), the most a pixel gets")
         # orthogonal renders in passes of 4 (render/samplers.py) and a frame has at most 2^15
@@ -708,12 +712,13 @@ class Shot(_Section):
         data = {k: v for k, v in dumped.items() if k in ("render", "camera", "light", "background")}
         data["render"] = {k: v for k, v in data["render"].items() if k != "variant"}
         # Passes added later hash only when on, so frames made before them keep their key.
+        data["render"]["split"] = self.render.splits
         for key in _RENDER_KEYS_HASHED_WHEN_ON:
             if not data["render"][key]:
                 del data["render"][key]
         if self.render.noise_threshold is None:  # min_spp is read only by adaptive sampling
             del data["render"]["noise_threshold"], data["render"]["min_spp"]
-        if self.render.split:  # its branches draw their samples in another order than at first
+        if self.render.splits:  # its branches draw their samples in another order than at first
             data["split_version"] = SPLIT_VERSION
         if self.render.aovs:  # Z became planar (was the ray distance): such frames render again
             data["depth"] = "planar"

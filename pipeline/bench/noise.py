@@ -89,10 +89,19 @@ def reference(shot, sim: ShotPaths, frame: int, variant: str, spp: int = REFEREN
     return (a + b) / 2, float(np.mean((a - b) ** 2)) / 4
 
 
+# An RMSE less the reference's own noise can come out 0 on a toy frame; the curves are in log space.
+RMSE_FLOOR = 1e-9
+
+
+def _positive(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    return sorted((t, max(r, RMSE_FLOOR)) for t, r in points)
+
+
 def time_at(points: list[tuple[float, float]], rmse: float) -> float:
     """Seconds to reach `rmse` from (seconds, RMSE) points: log-log interpolation between the two
     around it, RMSE ~ 1/sqrt(t) outside the measured range."""
-    pts = sorted(points)
+    pts = _positive(points)
+    rmse = max(rmse, RMSE_FLOOR)
     for (t0, r0), (t1, r1) in zip(pts, pts[1:], strict=False):
         if min(r0, r1) <= rmse <= max(r0, r1) and r0 != r1:
             f = math.log(rmse / r0) / math.log(r1 / r0)
@@ -103,7 +112,7 @@ def time_at(points: list[tuple[float, float]], rmse: float) -> float:
 
 def rmse_at(points: list[tuple[float, float]], seconds: float) -> float:
     """RMSE after `seconds`, the inverse of `time_at`."""
-    pts = sorted(points)
+    pts = _positive(points)
     for (t0, r0), (t1, r1) in zip(pts, pts[1:], strict=False):
         if t0 <= seconds <= t1:
             f = math.log(seconds / t0) / math.log(t1 / t0)
@@ -235,29 +244,95 @@ ADAPTIVE_BASELINE = "multijitter"
 def bench_adaptive(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_levels,
                    thresholds=THRESHOLDS, max_spp: int = ADAPTIVE_MAX_SPP) -> dict:
     """The adaptive rows of one shot: {way: {label: measurement}}; prints them and the ratios
-    against fixed-spp multijitter at TARGET_SPP measured here, and writes the spp picture."""
+    against fixed-spp multijitter at TARGET_SPP measured here, and writes the spp picture.
+
+    Every row's frame is rendered once for its RMSE (a function of the seed alone), then all rows
+    are timed in turn, TIMING_ROUNDS times over, each keeping its fastest: on a machine shared with
+    other jobs a burst of load then slows one round of every row, not all the timings of one."""
     base = shot.with_overrides("render", sampler=ADAPTIVE_BASELINE)
     ways = {
-        "fixed": (base, None),
+        "fixed": (base.with_overrides("render", split=False), None),
         "split": (base.with_overrides("render", split=True), None),
-        "adaptive": (base, thresholds),
+        "adaptive": (base.with_overrides("render", split=False), thresholds),
         "adaptive+split": (base.with_overrides("render", split=True), thresholds),
     }
-    rows: dict[str, dict] = {}
-    picture: dict = {}
+    rows = {way: {} for way in ways}
+    cells = []  # (way, label, renderer, spp)
     for way, (way_shot, levels) in ways.items():
         if levels is None:
-            rows[way] = _measure(way_shot, sim, frame, variant, ref, ref_mse, spp_levels)
-            continue
-        rows[way] = {}
-        for threshold in levels:
-            keep: dict = {}
-            adaptive = way_shot.with_overrides(
-                "render", noise_threshold=threshold, min_spp=ADAPTIVE_MIN_SPP, spp=max_spp
-            )
-            rows[way][threshold] = _measure(adaptive, sim, frame, variant, ref, ref_mse, [max_spp], keep)[max_spp]
-            if way == "adaptive+split" and threshold == levels[len(levels) // 2]:
-                picture = keep
+            renderer = _ready_renderer(way_shot, sim, frame, variant)
+            cells += [(way, spp, renderer, spp) for spp in spp_levels]
+        else:
+            for threshold in levels:
+                adaptive = way_shot.with_overrides(
+                    "render", noise_threshold=threshold, min_spp=ADAPTIVE_MIN_SPP, spp=max_spp
+                )
+                cells.append((way, threshold, _ready_renderer(adaptive, sim, frame, variant), max_spp))
+    picture: dict = {}
+    for way, label, renderer, spp in cells:
+        rows[way][label] = _frame_errors(renderer, frame, spp, ref, ref_mse)
+        if way == "adaptive+split" and label == thresholds[len(thresholds) // 2]:
+            picture = {"spp": renderer.spp_map, "image": rows[way][label].pop("image")}
+        rows[way][label].pop("image", None)
+    seconds = {(way, label): [math.inf, math.inf] for way, label, _, _ in cells}
+    for _ in range(TIMING_ROUNDS):
+        for way, label, renderer, spp in cells:
+            render_s, denoise_s = _frame_seconds(renderer, frame, spp)
+            best = seconds[way, label]
+            best[0], best[1] = min(best[0], render_s), min(best[1], denoise_s)
+    for way, label, _, _ in cells:
+        m, (render_s, denoise_s) = rows[way][label], seconds[way, label]
+        rows[way][label] = (render_s, m["rmse"], render_s + denoise_s, m["rmse_dn"], m["bias"], m["mean_spp"])
+    _adaptive_table(rows)
+    if picture.get("spp") is not None:
+        path = cache_dir() / f"{shot.shot.name}-{shot.render.resolution[0]}x{shot.render.resolution[1]}-spp.png"
+        write_spp_picture(picture["spp"], picture["image"], path)
+        print(f"  spp per pixel (adaptive+split, threshold {thresholds[len(thresholds) // 2]}): {path}")
+    return rows
+
+
+# Rounds of timing every adaptive row in turn (bench_adaptive): each row's fastest is its time.
+TIMING_ROUNDS = int(os.environ.get("BENCH_NOISE_ROUNDS", "3"))
+
+
+def _ready_renderer(shot, sim: ShotPaths, frame: int, variant: str):
+    """A renderer at `frame` with its kernels compiled (untimed), which then stays at that frame."""
+    from ..render.loop import ShotRenderer
+
+    renderer = ShotRenderer(shot.with_overrides("render", denoise=True), sim, [frame], variant)
+    renderer.render_frame(frame, spp=4, seed=frame)
+    renderer.denoise_guides(renderer.render_frame(frame, spp=4), frame)
+    # As in _measure: a batch stages the next frame while one renders; reading it again from disk
+    # for every timed call would be a fixed cost that is no way's.
+    renderer.update = lambda frame: None
+    return renderer
+
+
+def _frame_errors(renderer, frame: int, spp: int, ref, ref_mse) -> dict:
+    """RMSE noisy and denoised of the frame at `spp` (seed = frame), its bias and mean spp."""
+    from ..render.denoise import denoise
+
+    renderer.render_frame(frame, spp=spp, seed=frame + 1)  # kernels that bake the count in: compiled here
+    image = renderer.render_frame(frame, spp=spp, seed=frame)
+    clean = denoise(image[..., :3], *renderer.denoise_guides(image, frame))
+    mean_spp = float(renderer.spp_map.mean()) if renderer.spp_map is not None else float(spp)
+    return {"rmse": _rmse(image, ref, ref_mse), "rmse_dn": _rmse(clean, ref, ref_mse), "image": image,
+            "bias": float(image[..., :3].mean() / ref.mean() - 1), "mean_spp": mean_spp}
+
+
+def _frame_seconds(renderer, frame: int, spp: int) -> tuple[float, float]:
+    """(seconds to render the frame, seconds to make its guides and denoise it)."""
+    from ..render.denoise import denoise
+
+    start = _clock()
+    image = renderer.render_frame(frame, spp=spp, seed=frame)
+    rendered = _clock()
+    denoise(image[..., :3], *renderer.denoise_guides(image, frame))
+    return rendered - start, _clock() - rendered
+
+
+def _adaptive_table(rows: dict) -> None:
+    """Print each way's rows and its ratios against fixed multijitter at TARGET_SPP."""
     fixed = rows["fixed"]
     for col, label in ((0, "noisy"), (2, "oidn")):
         target = fixed[TARGET_SPP][col + 1] if TARGET_SPP in fixed else None
@@ -275,11 +350,6 @@ def bench_adaptive(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse,
                 tail = (f" | to {ADAPTIVE_BASELINE}@{TARGET_SPP}'s RMSE {target:.4f}: {t:6.2f} s ({t / t_target:.2f}x)"
                         f" | RMSE at its time: {rmse_at(pts, t_target) / target:.2f}x")
             print(f"  {label:<5} {way:<15} {cells}{tail}")
-    if picture.get("spp") is not None:
-        path = cache_dir() / f"{shot.shot.name}-{shot.render.resolution[0]}x{shot.render.resolution[1]}-spp.png"
-        write_spp_picture(picture["spp"], picture["image"], path)
-        print(f"  spp per pixel (adaptive+split, threshold {thresholds[len(thresholds) // 2]}): {path}")
-    return rows
 
 
 def write_spp_picture(spp: np.ndarray, image: np.ndarray, path: Path) -> None:

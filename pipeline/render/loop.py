@@ -125,7 +125,7 @@ def frame_attributes(
         "sampler": shot.render.sampler,
         # The clamp lives in droplet_path; the scalar variant renders with Mitsuba's `path`.
         **({} if shot.render.clamp is None or variant.startswith("scalar") else {"clamp": float(shot.render.clamp)}),
-        **({"split": 1} if shot.render.split and not variant.startswith("scalar") else {}),
+        **({"split": 1} if shot.render.splits and not variant.startswith("scalar") else {}),
         "seed": int(seed),
         "variant": variant,
         "pipelineVersion": f"droplets {__version__}",

@@ -77,7 +77,7 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
         inner["eta"] = shot.droplets.ior / AIR_IOR
         if shot.render.clamp is not None:
             inner["clamp"] = shot.render.clamp
-        if shot.render.split:
+        if shot.render.splits:
             inner["split"] = True
     if not aovs:
         return inner

@@ -57,7 +57,7 @@ def block_z(m1, v1, m2, v2) -> np.ndarray:
 def test_splitting_keeps_the_picture_and_lowers_the_noise(tmp_path, render_variant, pane):
     if not render_variant.startswith("llvm"):
         pytest.skip("droplet_path (the splitting) runs in the JIT variants")
-    plain = mean_and_variance(renderer(tmp_path, render_variant, pane))
+    plain = mean_and_variance(renderer(tmp_path, render_variant, pane, split=False))
     split_renderer = renderer(tmp_path, render_variant, pane, split=True)
     assert "split=True" in str(split_renderer.scene.integrator())
     split = mean_and_variance(split_renderer)
@@ -75,13 +75,15 @@ def test_splitting_keeps_the_picture_and_lowers_the_noise(tmp_path, render_varia
     assert block_z(*glass, *plain).max() > 4.5
 
 
-def test_split_is_in_the_render_key_only_when_on_and_needs_droplet_path():
-    from pipeline.config import ShotError, parse_shot
+def test_split_is_on_by_default_in_the_render_key_and_off_without_droplet_path():
+    from pipeline.config import parse_shot
 
     base = parse_shot({"shot": {"name": "k"}})
-    assert base.render_key("s") != base.with_overrides("render", split=True).render_key("s")
-    with pytest.raises((ShotError, ValueError), match="split"):
-        parse_shot({"shot": {"name": "k"}, "render": {"split": True, "transparent_shadows": False}})
+    assert base.render.splits
+    assert base.render_key("s") != base.with_overrides("render", split=False).render_key("s")
+    plain = base.with_overrides("render", transparent_shadows=False)  # Mitsuba's path: no splitting
+    assert not plain.render.splits
+    assert plain.render_key("s") == plain.with_overrides("render", split=False).render_key("s")
 
 
 def test_paths_end_only_on_lights_that_reflect_nothing(tmp_path, render_variant):
