@@ -201,6 +201,64 @@ def combine_affinity(*maps: np.ndarray) -> np.ndarray:
 
 
 @numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def footprint_bumpiness_metric(
+    normals: np.ndarray, u: float, v: float, a: float, jxx: float, jxy: float, jyy: float,
+    width: float, height: float, samples: int,
+) -> float:
+    """`footprint_bumpiness` on a chart that is not developable: the contact circle of radius a true
+    metres, its points (a cos t, a sin t) in the local orthonormal frame taken into the chart by
+    J^-1 = [[1/jxx, -jxy/(jxx jyy)], [0, 1/jyy]] (the metric at the centre, first order): an ellipse
+    in uv, sheared where jxy is not 0. Otherwise as `footprint_bumpiness`, whose ellipse it is where
+    J is the identity."""
+    # The ellipse's uv radii along the frame's two axes: columns of J^-1 a, in uv units.
+    uu = a / (jxx * width)  # true east -> uv
+    uv_ = -a * jxy / (jxx * jyy * width)  # true north -> u (the shear)
+    vv = a / (jyy * height)  # true north -> v
+    count = samples + 1
+    sx = np.empty(count)
+    sy = np.empty(count)
+    sz = np.empty(count)
+    for k in range(count):
+        if k == 0:
+            pu, pv = u, v
+        else:
+            angle = 2.0 * math.pi * (k - 1) / samples
+            c = math.cos(angle)
+            s = math.sin(angle)
+            pu = u + uu * c + uv_ * s
+            pv = v + vv * s
+        nx, ny, nz = bilinear_normal(normals, pu, pv)
+        inv = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+        sx[k] = nx * inv
+        sy[k] = ny * inv
+        sz[k] = nz * inv
+    return _mean_deviation(sx, sy, sz)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def _mean_deviation(sx: np.ndarray, sy: np.ndarray, sz: np.ndarray) -> float:
+    """The mean angle (radians) of unit vectors (sx, sy, sz) from their normalised sum; pi / 2
+    where they cancel."""
+    mx = np.sum(sx)
+    my = np.sum(sy)
+    mz = np.sum(sz)
+    norm = math.sqrt(mx * mx + my * my + mz * mz)
+    if norm == 0.0:
+        return math.pi / 2.0
+    mx /= norm
+    my /= norm
+    mz /= norm
+    total = 0.0
+    for k in range(len(sx)):
+        cx = sy[k] * mz - sz[k] * my
+        cy = sz[k] * mx - sx[k] * mz
+        cz = sx[k] * my - sy[k] * mx
+        dot = sx[k] * mx + sy[k] * my + sz[k] * mz
+        total += math.atan2(math.sqrt(cx * cx + cy * cy + cz * cz), dot)
+    return total / len(sx)
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
 def footprint_bumpiness(
     normals: np.ndarray, u: float, v: float, a_u: float, a_v: float, samples: int
 ) -> float:

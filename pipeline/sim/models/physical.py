@@ -32,9 +32,16 @@ from ...io.simframes import Column
 from ...texels import resample_bilinear
 from .. import fields
 from ..airflow import car_velocity, critical_drag_coefficient, plane_rain_gain, rain_velocity
-from ..fields import dry_in_place, footprint_bumpiness, rain_arrivals
+from ..fields import dry_in_place, footprint_bumpiness, footprint_bumpiness_metric, rain_arrivals
 from ..merging import merge_overlapping
-from ..pinning import MAX_SAMPLES, MIN_SAMPLES, contact_line_force, pinning_field
+from ..pinning import (
+    MAX_SAMPLES,
+    MIN_SAMPLES,
+    contact_line_force,
+    contact_line_force_metric,
+    pinning_field,
+    true_to_chart,
+)
 from ..sampling import (
     across_pole,
     chart_move,
@@ -316,11 +323,17 @@ def physical_step(
         if p.pinning > 0.0:
             factor = sample_scalar(affinity, u, v)
             if p.footprint > 0.0 and p.affinity_bump > 0.0:
-                bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p.footprint))
+                if p.metric > 0.0:  # the true contact circle: an ellipse in the chart
+                    jxx, jxy, jyy, _, _ = sample_metric(field, u, v)
+                    bump = footprint_bumpiness_metric(normals, u, v, a, jxx, jxy, jyy, width, height,
+                                                      int(p.footprint))
+                else:
+                    bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p.footprint))
                 factor *= 1.0 + p.affinity_bump * bump
             retention = p.retention * gamma * w * factor
         hetero = p.pinning > 0.0 and p.hetero > 0.0
         samples = MIN_SAMPLES
+        jxx, jxy, jyy = 1.0, 0.0, 1.0  # the metric at the drop (read on the metric path only)
         if hetero:  # contact-line samples at most half a correlation length apart (pinning.line_samples)
             samples = int(math.ceil(2.0 * math.pi * a / (0.5 * p.pin_length)))
             samples = min(MAX_SAMPLES, max(MIN_SAMPLES, samples + samples % 2))
@@ -364,14 +377,23 @@ def physical_step(
                 else:
                     ex = heading_x
                     ey = heading_y
-                eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
+                if p.metric > 0.0:  # the contact circle in true metres (J^-1 at the drop)
+                    jxx, jxy, jyy, _, _ = sample_metric(field, qx / width, qy / height)
+                    eff, side = contact_line_force_metric(cos_a, cos_r, qx, qy, a, ex, ey, width, height,
+                                                          samples, jxx, jxy, jyy, p.wrap_u > 0.0)
+                else:
+                    eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
                 scale = p.retention_k * gamma * w * factor
                 held = scale * max(eff, 0.0)
                 if moving > 0.0:
                     pull_x -= scale * side * ey
                     pull_y += scale * side * ex
                     # The tail's receding line: how strongly the ground right behind it pins (4.14).
-                    cr = sample_scalar(cos_r, (qx - a * ex) / width, (qy - a * ey) / height)
+                    if p.metric > 0.0:
+                        bx, by = true_to_chart(-a * ex, -a * ey, jxx, jxy, jyy)
+                        cr = sample_scalar(cos_r, (qx + bx) / width, (qy + by) / height)
+                    else:
+                        cr = sample_scalar(cos_r, (qx - a * ex) / width, (qy - a * ey) / height)
                     tail_z = max(tail_z, (cr - p.cosr_mean) / p.cosr_sd)
             if held > 0.0 and p.wet_retention > 0.0:
                 held *= 1.0 - p.wet_retention * _wet_ahead(wetness, qx, qy, heading_x, heading_y, a + 1.5 * texel, p)
@@ -560,7 +582,9 @@ class PhysicalSimulation(ModelSimulation):
         cosr_mean, cosr_sd = 0.0, 1.0
         self._cos_a = self._cos_r = np.zeros((1, 1))
         if hetero:  # the surface's contact-angle field (4.13), seeded by the shot
-            pf = pinning_field((self.width, self.height), theta_a, theta_r, spread, length, shot.shot.seed)
+            # Off a developable chart the field is drawn over the surface's world points (true lengths).
+            world = None if self.kind.developable else self.kind.point
+            pf = pinning_field((self.width, self.height), theta_a, theta_r, spread, length, shot.shot.seed, world)
             self._cos_a, self._cos_r = pf.cos_a, pf.cos_r
             cosr_mean, cosr_sd = float(np.mean(pf.cos_r)), max(float(np.std(pf.cos_r)), 1e-12)
         self.params = Params(
