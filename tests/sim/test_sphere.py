@@ -301,3 +301,128 @@ def test_drops_either_side_of_a_pole_merge_by_their_true_distance(margin):
     if margin < 1:  # the survivor at the pole, at rest: equal and opposite eastward momenta
         assert s.mass[0] == pytest.approx(mass, rel=1e-12)
         assert sim.height - s.y[0] < 1e-9 and abs(s.vx[0]) < 1e-9 and abs(s.vy[0]) < 1e-9
+
+
+# --- true lengths on the ball: the pinning field, the contact line and the footprint (4.1, 4.13) ---
+
+PIN_LENGTH = 0.001  # m: 157 correlation lengths round the equator, enough to measure one
+
+
+def sphere_pinning(seed: int = 11):
+    """The glass ball's contact-angle field as the simulation draws it (4.13), in degrees of theta_a."""
+    from pipeline.sim.pinning import pinning_field
+
+    kind = surface_kind(ball().surface)
+    pf = pinning_field(kind.size, 60.0, 40.0, 5.0, PIN_LENGTH, seed, kind.point)
+    return np.degrees(np.arccos(pf.cos_a)), kind
+
+
+def lag_correlation(z: np.ndarray, rows: np.ndarray, d_row: int, d_col: int) -> float:
+    """Correlation of z with itself d_row rows and d_col columns on (columns periodic: round the ball)."""
+    a = z[rows]
+    b = np.roll(z, -d_col, axis=1)[rows + d_row]
+    return float(np.corrcoef(a.ravel(), b.ravel())[0, 1])
+
+
+def test_the_pinning_field_on_a_sphere_has_its_correlation_length_both_ways_at_latitude_60():
+    """At latitude 60 a correlation length east-west spans twice the chart metres it does at the
+    equator (1 / cos(lat)); a field drawn on the chart's grid reads e^-4 there, not e^-1. Drawn over
+    the ball's points it reads e^-1 both ways, as the plane's does at its length (within sampling)."""
+    theta, kind = sphere_pinning()
+    rows_n, cols = theta.shape
+    lat = np.pi * (0.5 - (np.arange(rows_n) + 0.5) / rows_n)  # row 0 at the north pole
+    band = np.flatnonzero(np.abs(np.degrees(lat) - 60.0) < 5.0)
+    band = band[band + 8 < rows_n]
+    meridian_texel = kind.size[1] / rows_n  # true metres per row
+    parallel_texel = kind.size[0] / cols * math.cos(math.radians(60))  # true metres per column at 60
+    ns = lag_correlation(theta, band, round(PIN_LENGTH / meridian_texel), 0)
+    ew = lag_correlation(theta, band, 0, round(PIN_LENGTH / parallel_texel))
+    assert abs(ns - math.exp(-1.0)) < 0.08
+    assert abs(ew - math.exp(-1.0)) < 0.08
+    assert abs(ew - ns) < 0.1
+    # The plane's field at the same length, its correlation measured the same way.
+    from pipeline.sim.pinning import pinning_field
+
+    flat = pinning_field((0.15, 0.15), 60.0, 40.0, 5.0, PIN_LENGTH, 11)
+    flat_theta = np.degrees(np.arccos(flat.cos_a))
+    rows = np.arange(flat_theta.shape[0] - 8)
+    plane = lag_correlation(flat_theta, rows, 0, round(PIN_LENGTH / (0.15 / flat_theta.shape[1])))
+    assert abs(ew - plane) < 0.1
+    # Its spread is the flat field's: 5 degrees about theta_a.
+    assert abs(np.std(theta) - 5.0) < 0.5 and abs(np.mean(theta) - 60.0) < 0.5
+
+
+def test_the_pinning_field_on_a_sphere_is_continuous_across_the_seam_and_over_a_pole():
+    """Across the seam (the last column beside the first) the field steps as it does between any two
+    neighbouring columns; round the circle of texels half a texel from a pole (a circle far smaller
+    than a correlation length) it barely varies, and a point's value matches the one across the
+    pole (u + 1/2), as the surface is one there. A field drawn on the chart's grid is independent
+    texel to texel along that circle (a correlation length spans 4 texels of it at the equator)."""
+    theta, _ = sphere_pinning()
+    steps = np.abs(np.diff(theta, axis=1))
+    seam = np.abs(theta[:, 0] - theta[:, -1])
+    assert np.mean(seam) < 1.5 * np.mean(steps)
+    half = theta.shape[1] // 2
+    for row in (0, -1):
+        ring = theta[row]
+        # The ring's radius is L / 8: its values spread about sqrt(2) / 8 of the field's (its
+        # gradient), independent ones as much as the field; across the pole as far as 2 / 8.
+        assert np.std(ring) < 0.4 * np.std(theta)
+        assert np.mean(np.abs(ring - np.roll(ring, half))) < 0.5 * np.std(theta)
+
+
+def test_the_contact_line_on_a_sphere_at_latitude_60_reads_the_true_circle():
+    """A drop at latitude 60 about to move east: its front, a true metres ahead, lies 2a chart
+    metres east (j_xx = cos 60). Where theta_a changes 1.5a chart metres east of it, the front
+    reads the other side's angle; a circle read in chart metres would stop at 0.75a true and read
+    none of it."""
+    from pipeline.sim.pinning import contact_line_force, contact_line_force_metric
+
+    kind = surface_kind(ball().surface)
+    width, height = kind.size
+    a = 0.002
+    py = height * (60.0 + 90.0) / 180.0
+    jxx, jxy, jyy = kind.metric(np.array([[0.5, py / height]]))[0]
+    assert abs(jxx - 0.5) < 1e-9 and jxy == 0.0 and jyy == 1.0
+    cols = 4096
+    x = (np.arange(cols) + 0.5) / cols * width
+    px = 0.5 * width
+    cos_r = np.full((64, cols), math.cos(math.radians(40.0)))
+    cos_a = np.tile(np.where(x > px + 1.5 * a, math.cos(math.radians(80.0)), math.cos(math.radians(60.0))), (64, 1))
+    uniform = math.cos(math.radians(40.0)) - math.cos(math.radians(60.0))
+    chart, _ = contact_line_force(cos_a, cos_r, px, py, a, 1.0, 0.0, width, height, 32)
+    true, _ = contact_line_force_metric(cos_a, cos_r, px, py, a, 1.0, 0.0, width, height, 32, jxx, jxy, jyy, True)
+    assert chart == pytest.approx(uniform, abs=1e-12)
+    assert true > uniform + 0.1  # the steeper advancing angle ahead holds it more
+
+
+def test_the_footprint_on_a_sphere_at_latitude_60_covers_the_true_contact_circle():
+    """The footprint's circle of radius a true metres, at latitude 60, reaches 2a chart metres east
+    and west (1 / cos 60) and a north and south: normals that tilt beyond 1.5a chart metres east-west
+    are under it, ones beyond 2.2a are not (nor, north-south, beyond 1.1a). Read in chart metres it
+    would stop at a chart metres and see nothing tilt."""
+    from pipeline.sim.fields import footprint_bumpiness, footprint_bumpiness_metric
+
+    kind = surface_kind(ball().surface)
+    width, height = kind.size
+    a = 0.002
+    u, v = 0.5, (60.0 + 90.0) / 180.0
+    jxx, jxy, jyy = kind.metric(np.array([[u, v]]))[0]
+    rows, cols = 2048, 4096
+    x = ((np.arange(cols) + 0.5) / cols - u) * width
+    y = ((1.0 - (np.arange(rows) + 0.5) / rows) - v) * height
+
+    def tilted_beyond(ex: float, ny: float) -> np.ndarray:
+        far = (np.abs(x)[None, :] > ex) | (np.abs(y)[:, None] > ny)
+        normals = np.zeros((rows, cols, 3))
+        normals[..., 2] = 1.0
+        normals[far] = (0.6, 0.0, 0.8)
+        return normals
+
+    reaches = tilted_beyond(1.5 * a, 5.0 * a)
+    assert footprint_bumpiness_metric(reaches, u, v, a, jxx, jxy, jyy, width, height, 16) > 0.05
+    assert footprint_bumpiness(reaches, u, v, a / width, a / height, 16) == 0.0  # chart metres: short
+    assert footprint_bumpiness_metric(tilted_beyond(2.2 * a, 1.1 * a), u, v, a, jxx, jxy, jyy, width, height,
+                                      16) == 0.0
+    assert footprint_bumpiness_metric(tilted_beyond(2.2 * a, 0.9 * a), u, v, a, jxx, jxy, jyy, width, height,
+                                      16) > 0.05
