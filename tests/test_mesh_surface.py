@@ -290,6 +290,84 @@ def test_a_closed_mesh_tube_wraps_and_its_drops_cross_the_seam_as_round_the_anal
     assert np.abs(on_mesh[both] - on_cyl[both]).max() < 5e-4, np.abs(on_mesh[both] - on_cyl[both]).max()
 
 
+def turned_uv(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
+    """The same mesh with its UVs turned a quarter turn, (u, v) -> (1 - v, u): a rotation, so the
+    chart keeps its orientation; a tube's seam at u = 0 and 1 becomes one at v = 0 and 1."""
+    uv = np.asarray(mesh.visual.uv)
+    out = trimesh.Trimesh(mesh.vertices, mesh.faces, process=False,
+                          visual=trimesh.visual.TextureVisuals(uv=np.stack([1.0 - uv[:, 1], uv[:, 0]], -1)))
+    out.vertex_normals = mesh.vertex_normals
+    return out
+
+
+@pytest.mark.parametrize("slanted", [False, True])
+def test_a_mesh_tube_whose_v_wraps_carries_its_drops_across_the_seam_as_the_one_whose_u_does(tmp_path, slanted):
+    """The closed tube with its UVs turned, v = phi / 2 pi round it and u along it: v wraps (and u
+    does not); drops sliding round the back cross the seam at v = 0 and go on at v near 1 with their
+    ids, as on the tube whose u wraps; drops beside the seam merge across it. Slanted (u squeezed
+    towards one end: no longer isometric) it takes the metric path and does the same."""
+    mesh = cylinder_patch(768, 8, 0.0, 2 * math.pi)
+    tube = write(mesh, tmp_path, "tube.obj")
+    turned = turned_uv(mesh)
+    if slanted:
+        uv = np.asarray(turned.visual.uv)
+        turned.visual.uv[:, 0] = uv[:, 0] * (0.8 + 0.2 * uv[:, 0])
+    along_v = write(turned, tmp_path, "along_v.obj")
+    kind = surface_kind(parse_shot(shot_data("mesh", str(along_v))).surface)
+    assert kind.wraps_v and not kind.wraps_u and kind.developable == (not slanted)
+    drops = {"count": 3, "radius": [0.0035, 0.0035]}
+    phi0 = np.array([1.1, 0.9, 0.7])  # the back-top: they slide down the back, across phi = 0
+    along = np.array([0.3, 0.5, 0.7])
+    held = {**QUIET, "detachment": False}
+    unwrap = lambda w: np.where(w > 0.6, w - 1.0, w) * 2 * math.pi  # noqa: E731
+    on_u = angles(parse_shot(shot_data("mesh", str(tube), drops, held)), np.stack([cylinder_u(phi0), along], -1),
+                  30, unwrap)
+    shot = parse_shot(shot_data("mesh", str(along_v), drops, held))
+    sim = PhysicalSimulation(shot, build_surface(shot.surface))
+    u0 = 1.0 - along
+    if slanted:
+        u0 = u0 * (0.8 + 0.2 * u0)
+    place(sim, np.stack([u0, cylinder_u(phi0)], -1))
+    on_v = []
+    for _ in range(30):
+        t = sim.frame_arrays()
+        phi = np.full(3, np.nan)
+        phi[t["id"][t["alive"]]] = unwrap(t["uv"][t["alive"], 1])
+        on_v.append(phi)
+        sim.step_frame()
+    on_v = np.array(on_v)
+    assert not np.isnan(on_v).any()  # none left: each kept its id across the seam
+    assert (np.nanmin(on_u, axis=0) < -0.2).all() and (np.min(on_v, axis=0) < -0.2).all()  # each crossed
+    assert np.abs(on_v - on_u).max() < 2e-3, np.abs(on_v - on_u).max()
+    # Two drops either side of the seam, 1.8 contact radii apart round the tube, merge into one.
+    sim = PhysicalSimulation(parse_shot(shot_data("mesh", str(along_v), {"count": 2, "radius": [0.003, 0.003]},
+                                                  {**held, "merging": True})), build_surface(shot.surface))
+    gap = 0.9 * 0.003 / sim.height
+    place(sim, [[0.5, gap], [0.5, 1.0 - gap]])
+    sim.step_frame()
+    assert int(np.sum(sim.frame_arrays()["alive"])) == 1
+
+
+def test_a_mesh_torus_wraps_both_ways(tmp_path):
+    """A torus cut open along both seams (its seam vertices doubled): u and v both wrap."""
+    n, m, big, small = 48, 24, 0.1, 0.03
+    a, b = np.meshgrid(np.linspace(0, 2 * math.pi, n + 1), np.linspace(0, 2 * math.pi, m + 1))
+    ring = np.stack([np.cos(a), np.sin(a), 0 * a], -1)
+    normal = np.cos(b)[..., None] * ring + np.sin(b)[..., None] * np.array([0.0, 0.0, 1.0])
+    positions = big * ring + small * normal
+    positions[:, -1], positions[-1] = positions[:, 0], positions[0]  # the seams: one point each
+    uv = np.stack([a / (2 * math.pi), b / (2 * math.pi)], -1).reshape(-1, 2)
+    cols = n + 1
+    r, c = np.meshgrid(np.arange(m), np.arange(n), indexing="ij")
+    k = (r * cols + c).ravel()
+    faces = np.concatenate([np.stack([k, k + 1, k + cols + 1], -1), np.stack([k, k + cols + 1, k + cols], -1)])
+    torus = trimesh.Trimesh(positions.reshape(-1, 3), faces, process=False,
+                            visual=trimesh.visual.TextureVisuals(uv=uv))
+    torus.vertex_normals = normal.reshape(-1, 3)
+    kind = surface_kind(parse_shot(shot_data("mesh", str(write(torus, tmp_path, "torus.obj")))).surface)
+    assert kind.wraps_u and kind.wraps_v
+
+
 def test_a_drop_running_past_the_edge_of_the_mesh_leaves_off_the_edge(tmp_path):
     # The patch over the front only: a drop sliding round runs off its edge at phi = 0.85 pi, above the equator.
     mesh = cylinder_patch(96, 4)

@@ -236,11 +236,12 @@ def true_to_chart(dx: float, dy: float, jxx: float, jxy: float, jyy: float) -> t
 def contact_line_force_metric(
     cos_a: np.ndarray, cos_r: np.ndarray, px: float, py: float, a: float, ex: float, ey: float,
     width: float, height: float, samples: int, jxx: float, jxy: float, jyy: float, wrap_u: bool,
+    wrap_v: bool = False,
 ) -> tuple[float, float]:
     """`contact_line_force` on a chart that is not developable: (ex, ey) and the contact circle of
     radius a are true metres in the local orthonormal frame, each point's offset taken into the chart
-    by J^-1 at the centre (first order: the circle is an ellipse in the chart), u read periodically
-    where the chart wraps."""
+    by J^-1 at the centre (first order: the circle is an ellipse in the chart), u (v) read
+    periodically where the chart's u (v) wraps."""
     px_e = -ey
     py_e = ex
     num_h = 0.0
@@ -255,6 +256,8 @@ def contact_line_force_metric(
         if wrap_u:
             u -= math.floor(u)
         v = (py + cy) / height
+        if wrap_v:
+            v -= math.floor(v)
         if c > 0.0:
             ct = sample_scalar(cos_a, u, v)
             front += c

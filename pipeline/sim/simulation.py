@@ -93,36 +93,42 @@ def chart_field(shot: Shot, wind: tuple[float, float, float] = (0.0, 0.0, 0.0),
 
 
 def merge_across_seam(state, width: float, theta: float, density: float, field: np.ndarray | None = None,
-                      height: float = 1.0) -> None:
+                      height: float = 1.0, axis: int = 0) -> None:
     """Merging (4.8) over a wrapping chart's seam, in place: the live drops within two of the
     largest contact radii of u = 0 or u = 1, those near u = 1 moved one chart width back so that
     both sides are neighbours, merged by the same kernel, then put back on the chart (the moved
     ones' trail start moving with them, so their trail stays continuous). `field` and `height` as
     `merge_overlapping`'s: true distances on a chart that is not developable (its seam's reach is
-    then in chart metres at the drops' smallest j_xx)."""
+    then in chart metres at the drops' smallest j_xx). `axis` 1: the seam at v = 0 and 1 instead
+    (a mesh whose v wraps), its reach at the chart's smallest j_yy."""
     if not state.alive.any():
         return
+    coord, stamp, period = ("x", "stamp_x", width) if axis == 0 else ("y", "stamp_y", height)
+    pos = getattr(state, coord)
     reach = 2.0 * float(np.max(state.radius[state.alive]))
-    if field is not None:
+    if field is not None and axis == 0:
         reach /= max(smallest_jxx(field, state.x, state.y, state.alive, width, height), 1e-6)
-    near = np.flatnonzero(state.alive & ((state.x < reach) | (state.x > width - reach)))
+    elif field is not None:  # |J (0, dy)| >= j_yy |dy|: the least j_yy on the surface bounds the reach
+        on = field[..., FIELD_CHANNELS.index("on")] > 0.5
+        reach /= max(float(np.min(field[..., FIELD_CHANNELS.index("j_yy")][on], initial=1.0)), 1e-6)
+    near = np.flatnonzero(state.alive & ((pos < reach) | (pos > period - reach)))
     if len(near) < 2:
         return
-    shift = np.where(state.x[near] > 0.5 * width, width, 0.0)
+    shift = np.where(pos[near] > 0.5 * period, period, 0.0)
     sub = {k: getattr(state, k)[near].copy() for k in ("id", "x", "y", "vx", "vy", "mass", "radius", "alive", "parent")}
-    sub["x"] -= shift
+    sub[coord] -= shift
     if merge_overlapping(sub["id"], sub["x"], sub["y"], sub["vx"], sub["vy"], sub["mass"], sub["radius"],
                          sub["alive"], sub["parent"], theta, density, field, (width, height)) == 0:
         return
     # Only the drops a merge touched change (x - W + W need not give back x's last bit).
     touched = (sub["mass"] != state.mass[near]) | (sub["alive"] != state.alive[near])
     rows = near[touched]
-    x = sub["x"][touched] + shift[touched]
-    wrap = np.where(x >= width, -width, np.where(x < 0.0, width, 0.0))
-    for key in ("y", "vx", "vy", "mass", "radius", "alive", "parent"):
+    moved = sub[coord][touched] + shift[touched]
+    wrap = np.where(moved >= period, -period, np.where(moved < 0.0, period, 0.0))
+    for key in {"x", "y", "vx", "vy", "mass", "radius", "alive", "parent"} - {coord}:
         getattr(state, key)[rows] = sub[key][touched]
-    state.x[rows] = x + wrap
-    state.stamp_x[rows] += wrap
+    pos[rows] = moved + wrap
+    getattr(state, stamp)[rows] += wrap
 
 
 def merge_across_poles(state, width: float, height: float, theta: float, density: float) -> None:
@@ -177,17 +183,29 @@ def merge_across_poles(state, width: float, height: float, theta: float, density
         state.stamp_x[rows[across]], state.stamp_y[rows[across]] = x[across], y[across]
 
 
-def periodic_images(segments: np.ndarray, counts: np.ndarray, width: float) -> tuple[np.ndarray, np.ndarray]:
+def periodic_images(segments: np.ndarray, counts: np.ndarray, width: float,
+                    axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Trail segments and their images one chart width to either side, for a chart whose u wraps:
     a drop's segments stay continuous across the seam (its x runs past the edge before it is
-    wrapped) and each image stamps the part that lies on the other side."""
+    wrapped) and each image stamps the part that lies on the other side. `axis` 1: images one
+    `width` (then the chart's height) up and down, for a chart whose v wraps."""
     left, right = segments.copy(), segments.copy()
     # Slots past a drop's count are unwritten scratch (never stamped): their garbage may be NaN.
     with np.errstate(invalid="ignore", over="ignore"):
-        for k in (0, 2):
+        for k in (axis, axis + 2):
             left[:, :, k] -= width
             right[:, :, k] += width
     return np.concatenate([segments, left, right]), np.concatenate([counts, counts, counts])
+
+
+def seam_images(kind, segments: np.ndarray, counts: np.ndarray, width: float,
+                height: float) -> tuple[np.ndarray, np.ndarray]:
+    """`periodic_images` across each seam the kind's chart has (u, v or both: a torus's nine)."""
+    if kind.wraps_u:
+        segments, counts = periodic_images(segments, counts, width)
+    if kind.wraps_v:
+        segments, counts = periodic_images(segments, counts, height, axis=1)
+    return segments, counts
 
 
 class ModelSimulation:
@@ -227,8 +245,7 @@ class ModelSimulation:
         return (self.frame - 1) / self.shot.shot.fps
 
     def _stamp(self, segments: np.ndarray, counts: np.ndarray) -> None:
-        if self.kind.wraps_u:
-            segments, counts = periodic_images(segments, counts, self.width)
+        segments, counts = seam_images(self.kind, segments, counts, self.width, self.height)
         if self.kind.developable:
             stamp_capsules(self.wetness, segments, counts, self.width, self.height, numba.get_num_threads())
         else:  # true widths: the chart field's metric (each model's `_field`, set before it stamps)

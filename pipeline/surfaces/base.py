@@ -66,6 +66,8 @@ class SurfaceKind:
     """The largest `tilt`, degrees."""
     wraps_u: ClassVar[bool] = False
     """u = 0 and u = 1 are one line on the surface (a cylinder's seam)."""
+    wraps_v: ClassVar[bool] = False
+    """v = 0 and v = 1 are one line on the surface (a mesh tube whose seam runs along u)."""
     developable: ClassVar[bool] = True
     """Chart metres are true distances (the metric is the identity): the kernels keep their flat path."""
     poles: ClassVar[bool] = False

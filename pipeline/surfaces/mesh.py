@@ -7,7 +7,8 @@ and is refused when given). The chart is the mesh's own UVs: a drop at (u, v) li
 whose uv triangle holds that point, at its barycentric coordinates, and moving in the chart carries
 it across an edge into the neighbouring face of the same UV island. uv outside every triangle is
 off the surface: a drop entering it leaves as off the edge. u wraps where the seam's vertices at
-u = 0 and u = 1 are one in 3D (a closed tube, `seam_wraps`).
+u = 0 and u = 1 are one in 3D (a closed tube, `seam_wraps`), v likewise where those at v = 0 and
+v = 1 are (a tube whose seam runs along u; both on a torus).
 
 Chart metres: W and H are the uv-area-weighted mean lengths of dP/du and dP/dv, so that the
 metric (`metric`) is near the identity on average; on an isometric chart (a developable sheet
@@ -68,6 +69,7 @@ class MeshChart:
     size: tuple[float, float]  # chart metres W x H
     cells: np.ndarray  # (side, side, K) int32 faces whose uv box touches each uv cell (-1 pad)
     wraps_u: bool  # u = 0 and u = 1 are one seam in 3D (`seam_wraps`)
+    wraps_v: bool  # v = 0 and v = 1 likewise (`seam_wraps` along v)
 
 
 def _fail(path: Path, reason: str) -> MeshError:
@@ -149,7 +151,8 @@ def _load(path: str, stamp: tuple[int, int]) -> MeshChart:
     height = float(np.sum(uv_area * np.linalg.norm(pv, axis=-1)) / np.sum(uv_area))
     cells = _cells(uv, faces)
     wraps = seam_wraps(positions, uv, faces, scale)
-    chart = MeshChart(positions, normals, uv, faces, inverse, pu, pv, (width, height), cells, wraps)
+    wraps_v = seam_wraps(positions, uv[:, ::-1], faces, scale)  # the same test with u and v swapped
+    chart = MeshChart(positions, normals, uv, faces, inverse, pu, pv, (width, height), cells, wraps, wraps_v)
     _check_overlap(chart, p)
     return chart
 
@@ -157,7 +160,7 @@ def _load(path: str, stamp: tuple[int, int]) -> MeshChart:
 def seam_wraps(positions: np.ndarray, uv: np.ndarray, faces: np.ndarray, scale: float) -> bool:
     """Whether u wraps: the vertices of faces at u = 0 and those at u = 1 are pairwise one point
     in 3D at the same v (a tube cut open along a seam, its seam vertices doubled), and both run
-    the chart's whole v range."""
+    the chart's whole v range. With uv's columns swapped: whether v wraps."""
     used = np.unique(faces)
     left = used[uv[used, 0] <= 1e-9]
     right = used[uv[used, 0] >= 1.0 - 1e-9]
@@ -312,6 +315,10 @@ class Mesh(SurfaceKind):
     @property
     def wraps_u(self) -> bool:  # type: ignore[override]
         return self.chart.wraps_u
+
+    @property
+    def wraps_v(self) -> bool:  # type: ignore[override]
+        return self.chart.wraps_v
 
     @cached_property
     def developable(self) -> bool:  # type: ignore[override]

@@ -87,6 +87,7 @@ def advance_frame(
     affinity: float, max_speed: float, bump_epsilon: float, bumpy_factor: float, dt: float,
     substeps: int, segments: np.ndarray, segment_count: np.ndarray,
     field: np.ndarray, curved: bool, wrap_u: bool, fate: np.ndarray, metric: bool = False, poles: bool = False,
+    wrap_v: bool = False,
 ) -> None:
     """Advance every live droplet by `substeps` substeps, in place.
 
@@ -103,7 +104,7 @@ def advance_frame(
     On a curved surface (`curved`) gravity is read per droplet from the chart field
     (`simulation.chart_field`) and a droplet lets go when m (kappa v^2 + g . n) exceeds the
     affinity alpha (model.md 4.15: the paper's resistance taken as its adhesion too); with
-    `wrap_u` a droplet crossing u = 0 / 1 goes on from the other side. fate (n,): set on leaving.
+    `wrap_u` (`wrap_v`) a droplet crossing u (v) = 0 / 1 goes on from the other side. fate (n,): set on leaving.
     With `metric` (a kind that is not developable) the velocity is in m/s in the local orthonormal
     frame, the droplet moves J^-1 v dt in the chart and its velocity is carried into the new frame
     (`sampling.chart_move`); with `poles` one crossing a pole comes out at u + 1/2, heading back.
@@ -149,7 +150,7 @@ def advance_frame(
                         x[i], y[i] = px, py
                         vx[i], vy[i] = -vx[i], -vy[i]
                         stamp_x[i], stamp_y[i] = px, py
-                off = py < 0.0 or py > height or (not wrap_u and (px < 0.0 or px > width))
+                off = (not wrap_v and (py < 0.0 or py > height)) or (not wrap_u and (px < 0.0 or px > width))
                 off = off or (curved and chart_off(field, px / width, py / height))  # off a mesh's faces
                 detached = False
                 if curved and not off:
@@ -176,6 +177,10 @@ def advance_frame(
                         shift = -width * math.floor(px / width)
                     x[i] = px + shift
                     stamp_x[i] += shift
+                if not gone and wrap_v and (py < 0.0 or py >= height):  # across a seam along u, likewise
+                    shift = height if py < 0.0 else -height
+                    y[i] = py + shift
+                    stamp_y[i] += shift
 
 
 # --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
@@ -282,7 +287,7 @@ class Simulation(ModelSimulation):
                 dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
                 dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps // calls, segments,
                 counts, self._field, self.kind.curved, self.kind.wraps_u, s.fate, not self.kind.developable,
-                self.kind.poles,
+                self.kind.poles, self.kind.wraps_v,
             )
             if self.obstacles:
                 self._stamp(segments, counts)

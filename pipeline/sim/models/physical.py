@@ -63,7 +63,7 @@ from ..simulation import (
     local_gravity,
     merge_across_poles,
     merge_across_seam,
-    periodic_images,
+    seam_images,
     surface_axes,
 )
 from ..state import DropletState, initial_arrays, uniform_by_area
@@ -118,6 +118,7 @@ class Params(NamedTuple):
     wrap_u: float  # u wraps round (a cylinder's seam): a drop crossing it goes on from the other side
     detach: float  # what the contact line holds against a pull off the surface, N per metre of a (4.15)
     metric: float  # not developable: velocities in the orthonormal frame, moves by J^-1, transported (model.md 1)
+    wrap_v: float  # v wraps round (a mesh tube whose seam runs along u), as wrap_u
     poles: float  # v = 0 and 1 are poles: a drop crossing one comes out at u + 1/2, heading back
 
 
@@ -380,7 +381,8 @@ def physical_step(
                 if p.metric > 0.0:  # the contact circle in true metres (J^-1 at the drop)
                     jxx, jxy, jyy, _, _ = sample_metric(field, qx / width, qy / height)
                     eff, side = contact_line_force_metric(cos_a, cos_r, qx, qy, a, ex, ey, width, height,
-                                                          samples, jxx, jxy, jyy, p.wrap_u > 0.0)
+                                                          samples, jxx, jxy, jyy, p.wrap_u > 0.0,
+                                                          p.wrap_v > 0.0)
                 else:
                     eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
                 scale = p.retention_k * gamma * w * factor
@@ -469,7 +471,7 @@ def physical_step(
                 hy[i] = -hy[i]
                 stamp_x[i] = qx
                 stamp_y[i] = qy
-        off = qy < 0.0 or qy > height or (p.wrap_u == 0.0 and (qx < 0.0 or qx > width))
+        off = (p.wrap_v == 0.0 and (qy < 0.0 or qy > height)) or (p.wrap_u == 0.0 and (qx < 0.0 or qx > width))
         off = off or (p.curved > 0.0 and chart_off(field, qx / width, qy / height))  # off a mesh's faces
         spent = a < p.a_min
         if spent:  # spread into its film
@@ -507,6 +509,10 @@ def physical_step(
                 shift = -width * math.floor(qx / width)
             x[i] = qx + shift
             stamp_x[i] += shift
+        if not gone and p.wrap_v > 0.0 and (qy < 0.0 or qy >= height):  # across a seam along u, likewise
+            shift = height if qy < 0.0 else -height
+            y[i] = qy + shift
+            stamp_y[i] += shift
 
 
 # --- the simulation of a shot under this model ---------------------------------------------------
@@ -629,6 +635,7 @@ class PhysicalSimulation(ModelSimulation):
             cosr_sd=cosr_sd,
             curved=float(self.kind.curved),
             wrap_u=float(self.kind.wraps_u),
+            wrap_v=float(self.kind.wraps_v),
             detach=float(detach_hold(phys, theta_r) if phys.detachment else 0.0),
             metric=float(not self.kind.developable),
             poles=float(self.kind.poles),
@@ -654,8 +661,7 @@ class PhysicalSimulation(ModelSimulation):
         retention read, 4.7), and `wetness`, the film the swept track leaves (written and rendered):
         footprint-wide across the heading, thinner at the edges, ragged where the field pins."""
         threads = numba.get_num_threads()
-        if self.kind.wraps_u:
-            segments, counts = periodic_images(segments, counts, self.width)
+        segments, counts = seam_images(self.kind, segments, counts, self.width, self.height)
         true = not self.kind.developable  # true widths by the chart's metric (model.md 1, 6)
         if true:
             stamp_capsules_true(self.wetted, segments, counts, self.width, self.height, threads, self._field)
@@ -681,6 +687,8 @@ class PhysicalSimulation(ModelSimulation):
                           WATER_DENSITY, field, size)
         if self.kind.wraps_u:
             merge_across_seam(s, self.width, self._theta, WATER_DENSITY, field, self.height)
+        if self.kind.wraps_v:  # a mesh whose v wraps: the seam along u
+            merge_across_seam(s, self.width, self._theta, WATER_DENSITY, field, self.height, axis=1)
         if self.kind.poles:  # drops on either side of a pole (the chart reads them too far apart)
             merge_across_poles(s, self.width, self.height, self._theta, WATER_DENSITY)
 
