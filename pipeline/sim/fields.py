@@ -27,6 +27,7 @@ from scipy.ndimage import gaussian_filter
 
 from ..io.images import read_image
 from ..texels import resample_bilinear
+from .pinning import world_gaussian_field
 from .sampling import bilinear_normal
 from .surface import relative_luminance
 from .trail import FASTMATH
@@ -135,6 +136,25 @@ def noise_affinity(
         return np.ones((rows, cols))
     if correlation_texels > 0.0:
         z = gaussian_filter(z, sigma=correlation_texels, mode="wrap")
+    z -= z.mean()
+    std = z.std()
+    if std > 0.0:
+        z /= std
+    return np.maximum(1.0 + sigma * z, 0.0)
+
+
+def noise_affinity_over(
+    points: np.ndarray, shape: tuple[int, int], sigma: float, correlation: float, rng: np.random.Generator
+) -> np.ndarray:
+    """`noise_affinity` for a chart whose metres are not true: z a Gaussian field of the surface's
+    world points (n = rows * cols, 3), one per texel centre (`pinning.world_gaussian_field`, its
+    autocorrelation exp(-r^2 / (4 s^2)) with s = `correlation` true metres, as the flat noise's is
+    in texels), then shifted and scaled to zero sample mean and unit sample standard deviation:
+    A = max(0, 1 + sigma * z), mean exactly 1 and standard deviation sigma before clipping."""
+    rows, cols = _check_shape(shape)
+    if sigma == 0.0:
+        return np.ones((rows, cols))
+    z = world_gaussian_field(points, 2.0 * correlation, rng).reshape(rows, cols)
     z -= z.mean()
     std = z.std()
     if std > 0.0:

@@ -426,3 +426,23 @@ def test_the_footprint_on_a_sphere_at_latitude_60_covers_the_true_contact_circle
                                       16) == 0.0
     assert footprint_bumpiness_metric(tilted_beyond(2.2 * a, 0.9 * a), u, v, a, jxx, jxy, jyy, width, height,
                                       16) > 0.05
+
+
+def test_the_affinity_noise_on_a_sphere_has_its_correlation_both_ways_at_latitude_60():
+    """The affinity noise (4.2), `affinity_correlation` texels of the bump map's mean size, drawn over
+    the ball's points: at latitude 60 it falls to 1/e at twice that both east-west and north-south
+    (on the chart's grid it would reach east-west only half as far)."""
+    shot = ball(physics={"affinity_noise": 0.3, "affinity_correlation": 4.0})
+    shot = shot.with_overrides("surface", resolution=1024)
+    sim = PhysicalSimulation(shot, build_surface(shot.surface))
+    z = sim.affinity
+    rows_n, cols = z.shape
+    assert abs(np.mean(z) - 1.0) < 1e-3 and abs(np.std(z) - 0.3) < 1e-3  # but where clipped at 0
+    lat = np.pi * (0.5 - (np.arange(rows_n) + 0.5) / rows_n)
+    band = np.flatnonzero(np.abs(np.degrees(lat) - 60.0) < 5.0)
+    texel = math.sqrt(sim.width / cols * sim.height / rows_n)
+    e_fold = 2.0 * 4.0 * texel  # exp(-r^2 / (4 s^2)) is 1/e at r = 2 s
+    ns = lag_correlation(z, band, round(e_fold / (sim.height / rows_n)), 0)
+    ew = lag_correlation(z, band, 0, round(e_fold / (sim.width / cols * 0.5)))
+    assert abs(ns - math.exp(-1.0)) < 0.08 and abs(ew - math.exp(-1.0)) < 0.08, (ns, ew)
+    assert abs(ew - ns) < 0.1  # on the chart grid: 0.29 and 0.03

@@ -40,6 +40,7 @@ from ..pinning import (
     contact_line_force,
     contact_line_force_metric,
     pinning_field,
+    texel_centres,
     true_to_chart,
 )
 from ..sampling import (
@@ -706,7 +707,13 @@ class PhysicalSimulation(ModelSimulation):
         maps = [np.ones(shape)]
         if phys.affinity_noise > 0:
             rng = np.random.default_rng([self.shot.shot.seed, 4_2])
-            maps.append(fields.noise_affinity(shape, phys.affinity_noise, phys.affinity_correlation, rng))
+            if self.kind.developable:
+                maps.append(fields.noise_affinity(shape, phys.affinity_noise, phys.affinity_correlation, rng))
+            else:  # over the surface's points: the correlation a true length (texels of the mean size)
+                texel = math.sqrt(self.width / shape[1] * self.height / shape[0])
+                points = self.kind.point(texel_centres(*shape))
+                maps.append(fields.noise_affinity_over(points, shape, phys.affinity_noise,
+                                                       phys.affinity_correlation * texel, rng))
         if phys.affinity_bump > 0 and not phys.footprint_samples:  # per texel, not per footprint
             maps.append(fields.bump_affinity(surface.normals, phys.affinity_bump))
         if phys.affinity_map:
