@@ -281,3 +281,22 @@ def test_the_preview_cuts_a_track_where_it_crosses_the_seam():
     track = [(0.1, 0.5), (0.02, 0.5), (0.97, 0.5), (0.9, 0.5)]
     assert _unwrapped(track) == [[(0.1, 0.5), (0.02, 0.5)], [(0.97, 0.5), (0.9, 0.5)]]
     assert _unwrapped(track[:2]) == [track[:2]] and _unwrapped([]) == []
+
+
+def test_the_pinning_field_round_a_cylinder_runs_on_across_its_seam():
+    """The cylinder is developable: its pinning field (4.13) stays smoothed white noise on the
+    chart's grid, whose metres are true; the smoothing is periodic and the grid spans the chart
+    exactly, so across the seam (the last column beside the first) it steps as between any two
+    neighbouring columns, while a column half way round differs as an independent one."""
+    from pipeline.sim.pinning import pinning_field
+
+    shot = rail(physics={"pinning_field": True})
+    sim = PhysicalSimulation(shot, build_surface(shot.surface))
+    kind = surface_kind(shot.surface)
+    assert kind.developable and kind.wraps_u
+    field = pinning_field((sim.width, sim.height), 60.0, 40.0, 5.0, 0.002, 4)
+    z = field.cos_a
+    steps = np.mean(np.abs(np.diff(z, axis=1)))
+    seam = np.mean(np.abs(z[:, 0] - z[:, -1]))
+    assert seam < 1.5 * steps
+    assert np.mean(np.abs(z[:, 0] - z[:, z.shape[1] // 2])) > 3.0 * steps
