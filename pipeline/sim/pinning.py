@@ -87,13 +87,15 @@ def _lattice_slot(ix: int, iy: int, iz: int, key: np.uint64, mask: np.uint64) ->
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy")
-def _smoothed_lattice_noise(points: np.ndarray, sigma: float, table: np.ndarray, key: np.uint64) -> np.ndarray:
-    """sum_j z_j g(P - c_j) / sqrt(sum_j g(P - c_j)^2) at each point: z_j the table's draws at the
-    cubic lattice c_j of spacing sigma, g the Gaussian of standard deviation sigma, the lattice
-    points within LATTICE_REACH of the nearest one on each axis."""
+def _smoothed_lattice_noise(points: np.ndarray, sigma: float, tables: np.ndarray, key: np.uint64) -> np.ndarray:
+    """(k, n): sum_j z_j g(P - c_j) / sqrt(sum_j g(P - c_j)^2) at each point, for each of the k
+    tables (rows): z_j a table's draw at the cubic lattice point c_j (spacing sigma), g the Gaussian
+    of standard deviation sigma, the lattice points within LATTICE_REACH of the nearest one on each
+    axis. The tables share the hashed slots (one pass), their draws independent: k independent fields."""
     n = points.shape[0]
-    out = np.empty(n)
-    mask = np.uint64(table.shape[0] - 1)
+    count = tables.shape[0]
+    out = np.empty((count, n))
+    mask = np.uint64(tables.shape[1] - 1)
     span = 2 * LATTICE_REACH + 1
     for i in numba.prange(n):
         weights = np.empty((3, span))
@@ -105,7 +107,7 @@ def _smoothed_lattice_noise(points: np.ndarray, sigma: float, table: np.ndarray,
             for d in range(span):
                 r = f - (c + d - LATTICE_REACH)
                 weights[axis, d] = math.exp(-0.5 * r * r)
-        total = 0.0
+        total = np.zeros(count)
         norm = 0.0
         for a in range(span):
             for b in range(span):
@@ -115,10 +117,20 @@ def _smoothed_lattice_noise(points: np.ndarray, sigma: float, table: np.ndarray,
                     if w < WEIGHT_FLOOR:  # the cube's corners, past 3.7 sigma: skipped, not hashed
                         continue
                     slot = _lattice_slot(nearest[0] + a, nearest[1] + b, nearest[2] + c, key, mask)
-                    total += w * table[slot]
+                    for f in range(count):
+                        total[f] += w * tables[f, slot]
                     norm += w * w
-        out[i] = total / math.sqrt(norm)
+        for f in range(count):
+            out[f, i] = total[f] / math.sqrt(norm)
     return out
+
+
+def world_gaussian_fields(points: np.ndarray, length: float, rng: np.random.Generator, count: int) -> np.ndarray:
+    """(count, n): `count` independent `world_gaussian_field`s at the points, made in one pass."""
+    tables = rng.standard_normal((count, NOISE_TABLE))
+    key = np.uint64(rng.integers(0, 1 << 62))
+    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
+    return _smoothed_lattice_noise(pts, 0.5 * length, tables, key)
 
 
 def world_gaussian_field(points: np.ndarray, length: float, rng: np.random.Generator) -> np.ndarray:
@@ -130,10 +142,7 @@ def world_gaussian_field(points: np.ndarray, length: float, rng: np.random.Gener
     is far above `length` that is the true distance, so on the surface the field is isotropic
     whatever its chart and continuous wherever the surface is (across a seam, over a pole).
     Deterministic: its draws come from `rng` (a table of normals and a key), any thread count."""
-    table = rng.standard_normal(NOISE_TABLE)
-    key = np.uint64(rng.integers(0, 1 << 62))
-    pts = np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
-    return _smoothed_lattice_noise(pts, 0.5 * length, table, key)
+    return world_gaussian_fields(points, length, rng, 1)[0]
 
 
 def texel_centres(rows: int, cols: int) -> np.ndarray:
@@ -173,8 +182,7 @@ def pinning_field(
         xi_r = unit_gaussian_field((rows, cols), sigma, rng)
     else:
         points = np.asarray(world_point(texel_centres(rows, cols)), dtype=np.float64)
-        xi_a = world_gaussian_field(points, length, rng).reshape(rows, cols)
-        xi_r = world_gaussian_field(points, length, rng).reshape(rows, cols)
+        xi_a, xi_r = world_gaussian_fields(points, length, rng, 2).reshape(2, rows, cols)
     ta = np.clip(theta_a + spread * xi_a, MIN_GAP_DEG + 0.5, 179.5)
     tr = np.clip(np.minimum(theta_r + spread * xi_r, ta - MIN_GAP_DEG), 0.5, 179.0)
     return PinningField(np.cos(np.radians(ta)), np.cos(np.radians(tr)), length)
