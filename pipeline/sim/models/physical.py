@@ -32,9 +32,17 @@ from ...io.simframes import Column
 from ...texels import resample_bilinear
 from .. import fields
 from ..airflow import car_velocity, critical_drag_coefficient, plane_rain_gain, rain_velocity
-from ..fields import dry_in_place, footprint_bumpiness, rain_arrivals
+from ..fields import dry_in_place, footprint_bumpiness, footprint_bumpiness_metric, rain_arrivals
 from ..merging import merge_overlapping
-from ..pinning import MAX_SAMPLES, MIN_SAMPLES, contact_line_force, pinning_field
+from ..pinning import (
+    MAX_SAMPLES,
+    MIN_SAMPLES,
+    contact_line_force,
+    contact_line_force_metric,
+    pinning_field,
+    texel_centres,
+    true_to_chart,
+)
 from ..sampling import (
     across_pole,
     chart_move,
@@ -56,7 +64,7 @@ from ..simulation import (
     local_gravity,
     merge_across_poles,
     merge_across_seam,
-    periodic_images,
+    seam_images,
     surface_axes,
 )
 from ..state import DropletState, initial_arrays, uniform_by_area
@@ -111,6 +119,7 @@ class Params(NamedTuple):
     wrap_u: float  # u wraps round (a cylinder's seam): a drop crossing it goes on from the other side
     detach: float  # what the contact line holds against a pull off the surface, N per metre of a (4.15)
     metric: float  # not developable: velocities in the orthonormal frame, moves by J^-1, transported (model.md 1)
+    wrap_v: float  # v wraps round (a mesh tube whose seam runs along u), as wrap_u
     poles: float  # v = 0 and 1 are poles: a drop crossing one comes out at u + 1/2, heading back
 
 
@@ -316,11 +325,17 @@ def physical_step(
         if p.pinning > 0.0:
             factor = sample_scalar(affinity, u, v)
             if p.footprint > 0.0 and p.affinity_bump > 0.0:
-                bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p.footprint))
+                if p.metric > 0.0:  # the true contact circle: an ellipse in the chart
+                    jxx, jxy, jyy, _, _ = sample_metric(field, u, v)
+                    bump = footprint_bumpiness_metric(normals, u, v, a, jxx, jxy, jyy, width, height,
+                                                      int(p.footprint))
+                else:
+                    bump = footprint_bumpiness(normals, u, v, a / width, a / height, int(p.footprint))
                 factor *= 1.0 + p.affinity_bump * bump
             retention = p.retention * gamma * w * factor
         hetero = p.pinning > 0.0 and p.hetero > 0.0
         samples = MIN_SAMPLES
+        jxx, jxy, jyy = 1.0, 0.0, 1.0  # the metric at the drop (read on the metric path only)
         if hetero:  # contact-line samples at most half a correlation length apart (pinning.line_samples)
             samples = int(math.ceil(2.0 * math.pi * a / (0.5 * p.pin_length)))
             samples = min(MAX_SAMPLES, max(MIN_SAMPLES, samples + samples % 2))
@@ -364,14 +379,24 @@ def physical_step(
                 else:
                     ex = heading_x
                     ey = heading_y
-                eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
+                if p.metric > 0.0:  # the contact circle in true metres (J^-1 at the drop)
+                    jxx, jxy, jyy, _, _ = sample_metric(field, qx / width, qy / height)
+                    eff, side = contact_line_force_metric(cos_a, cos_r, qx, qy, a, ex, ey, width, height,
+                                                          samples, jxx, jxy, jyy, p.wrap_u > 0.0,
+                                                          p.wrap_v > 0.0)
+                else:
+                    eff, side = contact_line_force(cos_a, cos_r, qx, qy, a, ex, ey, width, height, samples)
                 scale = p.retention_k * gamma * w * factor
                 held = scale * max(eff, 0.0)
                 if moving > 0.0:
                     pull_x -= scale * side * ey
                     pull_y += scale * side * ex
                     # The tail's receding line: how strongly the ground right behind it pins (4.14).
-                    cr = sample_scalar(cos_r, (qx - a * ex) / width, (qy - a * ey) / height)
+                    if p.metric > 0.0:
+                        bx, by = true_to_chart(-a * ex, -a * ey, jxx, jxy, jyy)
+                        cr = sample_scalar(cos_r, (qx + bx) / width, (qy + by) / height)
+                    else:
+                        cr = sample_scalar(cos_r, (qx - a * ex) / width, (qy - a * ey) / height)
                     tail_z = max(tail_z, (cr - p.cosr_mean) / p.cosr_sd)
             if held > 0.0 and p.wet_retention > 0.0:
                 held *= 1.0 - p.wet_retention * _wet_ahead(wetness, qx, qy, heading_x, heading_y, a + 1.5 * texel, p)
@@ -447,7 +472,7 @@ def physical_step(
                 hy[i] = -hy[i]
                 stamp_x[i] = qx
                 stamp_y[i] = qy
-        off = qy < 0.0 or qy > height or (p.wrap_u == 0.0 and (qx < 0.0 or qx > width))
+        off = (p.wrap_v == 0.0 and (qy < 0.0 or qy > height)) or (p.wrap_u == 0.0 and (qx < 0.0 or qx > width))
         off = off or (p.curved > 0.0 and chart_off(field, qx / width, qy / height))  # off a mesh's faces
         spent = a < p.a_min
         if spent:  # spread into its film
@@ -485,6 +510,10 @@ def physical_step(
                 shift = -width * math.floor(qx / width)
             x[i] = qx + shift
             stamp_x[i] += shift
+        if not gone and p.wrap_v > 0.0 and (qy < 0.0 or qy >= height):  # across a seam along u, likewise
+            shift = height if qy < 0.0 else -height
+            y[i] = qy + shift
+            stamp_y[i] += shift
 
 
 # --- the simulation of a shot under this model ---------------------------------------------------
@@ -560,7 +589,9 @@ class PhysicalSimulation(ModelSimulation):
         cosr_mean, cosr_sd = 0.0, 1.0
         self._cos_a = self._cos_r = np.zeros((1, 1))
         if hetero:  # the surface's contact-angle field (4.13), seeded by the shot
-            pf = pinning_field((self.width, self.height), theta_a, theta_r, spread, length, shot.shot.seed)
+            # Off a developable chart the field is drawn over the surface's world points (true lengths).
+            world = None if self.kind.developable else self.kind.point
+            pf = pinning_field((self.width, self.height), theta_a, theta_r, spread, length, shot.shot.seed, world)
             self._cos_a, self._cos_r = pf.cos_a, pf.cos_r
             cosr_mean, cosr_sd = float(np.mean(pf.cos_r)), max(float(np.std(pf.cos_r)), 1e-12)
         self.params = Params(
@@ -605,6 +636,7 @@ class PhysicalSimulation(ModelSimulation):
             cosr_sd=cosr_sd,
             curved=float(self.kind.curved),
             wrap_u=float(self.kind.wraps_u),
+            wrap_v=float(self.kind.wraps_v),
             detach=float(detach_hold(phys, theta_r) if phys.detachment else 0.0),
             metric=float(not self.kind.developable),
             poles=float(self.kind.poles),
@@ -630,8 +662,7 @@ class PhysicalSimulation(ModelSimulation):
         retention read, 4.7), and `wetness`, the film the swept track leaves (written and rendered):
         footprint-wide across the heading, thinner at the edges, ragged where the field pins."""
         threads = numba.get_num_threads()
-        if self.kind.wraps_u:
-            segments, counts = periodic_images(segments, counts, self.width)
+        segments, counts = seam_images(self.kind, segments, counts, self.width, self.height)
         true = not self.kind.developable  # true widths by the chart's metric (model.md 1, 6)
         if true:
             stamp_capsules_true(self.wetted, segments, counts, self.width, self.height, threads, self._field)
@@ -657,6 +688,8 @@ class PhysicalSimulation(ModelSimulation):
                           WATER_DENSITY, field, size)
         if self.kind.wraps_u:
             merge_across_seam(s, self.width, self._theta, WATER_DENSITY, field, self.height)
+        if self.kind.wraps_v:  # a mesh whose v wraps: the seam along u
+            merge_across_seam(s, self.width, self._theta, WATER_DENSITY, field, self.height, axis=1)
         if self.kind.poles:  # drops on either side of a pole (the chart reads them too far apart)
             merge_across_poles(s, self.width, self.height, self._theta, WATER_DENSITY)
 
@@ -674,7 +707,13 @@ class PhysicalSimulation(ModelSimulation):
         maps = [np.ones(shape)]
         if phys.affinity_noise > 0:
             rng = np.random.default_rng([self.shot.shot.seed, 4_2])
-            maps.append(fields.noise_affinity(shape, phys.affinity_noise, phys.affinity_correlation, rng))
+            if self.kind.developable:
+                maps.append(fields.noise_affinity(shape, phys.affinity_noise, phys.affinity_correlation, rng))
+            else:  # over the surface's points: the correlation a true length (texels of the mean size)
+                texel = math.sqrt(self.width / shape[1] * self.height / shape[0])
+                points = self.kind.point(texel_centres(*shape))
+                maps.append(fields.noise_affinity_over(points, shape, phys.affinity_noise,
+                                                       phys.affinity_correlation * texel, rng))
         if phys.affinity_bump > 0 and not phys.footprint_samples:  # per texel, not per footprint
             maps.append(fields.bump_affinity(surface.normals, phys.affinity_bump))
         if phys.affinity_map:
