@@ -75,7 +75,8 @@ def test_scene_dict_plugins_sizes_and_transforms(render_variant):
     first = first_frame(shot, surface, [[0.3, 0.7], [0.6, 0.2]], radii)
     d = scene_dict(shot, surface, first, pool_size=5)
 
-    assert d["integrator"] == {"type": "droplet_path", "max_depth": 12, "eta": pytest.approx(1.333 / 1.000277)}
+    assert d["integrator"] == {"type": "droplet_path", "max_depth": 12, "eta": pytest.approx(1.333 / 1.000277),
+                               "split": True}
     assert d["sensor"]["type"] == "perspective"
     assert (d["sensor"]["film"]["width"], d["sensor"]["film"]["height"]) == RES
     rect = d["surface"]
