@@ -11,9 +11,11 @@ and taken out of each RMSE. All ratios are against `independent` measured in thi
 
 Then the adaptive rows (docs/rendering.md, samples where the noise is): `multijitter` at fixed spp (today's frame), with
 render.split, and with render.noise_threshold at each of THRESHOLDS (with and without split):
-RMSE, seconds and mean spp of each, the seconds each way needs to reach the fixed 64 spp frame's
-RMSE and its RMSE at that frame's time (its threshold rows as the points of one curve), noisy
-and denoised, and a picture of the spp per pixel (PNG in the cache folder).
+RMSE, seconds and mean spp of each (its rows timed in interleaved rounds, TIMING_ROUNDS), the
+seconds each way needs to reach the fixed 64 spp frame's RMSE and its RMSE at that frame's time
+(its threshold rows as the points of one curve), noisy and denoised, and a picture of the spp per
+pixel (PNG in the cache folder). The reference splits at the drops and the pane (unbiased, and
+far less noisy on a window).
 """
 
 from __future__ import annotations
