@@ -78,11 +78,12 @@ def _chart_weights(field: np.ndarray, u: float, v: float):
     rows = field.shape[0]
     cols = field.shape[1]
     fx = u * cols - 0.5
-    fx -= cols * math.floor(fx / cols)
+    if not 0.0 < fx < cols - 1.0:  # only near or past the seam: there the floor is not 0 (a division)
+        fx -= cols * math.floor(fx / cols)
     fy = min(max((1.0 - v) * rows - 0.5, 0.0), rows - 1.0)
     c0 = min(int(fx), cols - 1)
     r0 = int(fy)
-    c1 = (c0 + 1) % cols
+    c1 = c0 + 1 if c0 + 1 < cols else 0  # (c0 + 1) % cols without an integer division
     r1 = min(r0 + 1, rows - 1)
     tx = fx - c0
     ty = fy - r0
@@ -104,6 +105,21 @@ def sample_chart(field: np.ndarray, u: float, v: float) -> tuple[float, ...]:
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 2), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 3),
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 4), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 5),
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 6), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 7),
+    )
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def sample_chart_and_metric(field: np.ndarray, u: float, v: float) -> tuple[float, ...]:
+    """`sample_chart`'s eight channels and the metric (j_xx, j_xy, j_yy) at (u, v), blended with one
+    set of corners and weights: the same values as the two lookups, for the cost of one."""
+    r0, r1, c0, c1, w00, w01, w10, w11 = _chart_weights(field, u, v)
+    return (
+        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 0), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 1),
+        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 2), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 3),
+        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 4), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 5),
+        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 6), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 7),
+        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 10), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 11),
+        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 12),
     )
 
 
@@ -136,16 +152,31 @@ def chart_move(field: np.ndarray, px: float, py: float, dx: float, dy: float, wi
     (half the turn), J^-1 of it. Components (a, b) in the old frame are (a cos + b sin, b cos - a sin)
     in the new one: parallel transport, so a free drop follows a geodesic; second order in the step."""
     jxx, jxy, jyy, _, _ = sample_metric(field, px / width, py / height)
+    return chart_move_from(field, px, py, dx, dy, width, height, jxx, jxy, jyy)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def chart_move_from(field: np.ndarray, px: float, py: float, dx: float, dy: float, width: float, height: float,
+                    jxx: float, jxy: float, jyy: float) -> tuple[float, float, float, float]:
+    """`chart_move` given the metric (jxx, jxy, jyy) at the start (px, py), as a kernel that kept it
+    from the lookup at the end of the drop's last step has it: one metric lookup a step, not two."""
     cy = dy / jyy
     cx = (dx - jxy * cy) / jxx
     jxx, jxy, jyy, turn_x, turn_y = sample_metric(field, (px + 0.5 * cx) / width, (py + 0.5 * cy) / height)
-    half = 0.5 * (turn_x * cx + turn_y * cy)
-    c = math.cos(half)
-    s = math.sin(half)
+    c, s = _cos_sin(0.5 * (turn_x * cx + turn_y * cy))
     cy = (dy * c - dx * s) / jyy
     cx = (dx * c + dy * s - jxy * cy) / jxx
-    angle = turn_x * cx + turn_y * cy
-    return px + cx, py + cy, math.cos(angle), math.sin(angle)
+    c, s = _cos_sin(turn_x * cx + turn_y * cy)
+    return px + cx, py + cy, c, s
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _cos_sin(angle: float) -> tuple[float, float]:
+    """(cos, sin) of `angle`; no calls where the frame does not turn (a flat chart): cos 0 = 1 and
+    sin(+-0) = +-0 exactly, so the result is the same."""
+    if angle == 0.0:
+        return 1.0, angle
+    return math.cos(angle), math.sin(angle)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -175,6 +206,8 @@ def chart_off(field: np.ndarray, u: float, v: float) -> bool:
     clamped in v, as `sample_chart`) lies outside every face of the chart."""
     rows = field.shape[0]
     cols = field.shape[1]
-    c = int(math.floor(u * cols)) % cols
+    c = int(math.floor(u * cols))
+    if c < 0 or c >= cols:  # past the seam: the integer division only there
+        c %= cols
     r = min(max(int(math.floor((1.0 - v) * rows)), 0), rows - 1)
     return field[r, c, FIELD_ON] < 0.5

@@ -24,7 +24,7 @@ import numpy as np
 
 from ...config import Shot
 from ...geometry import contact_radius_from_mass
-from ..sampling import across_pole, bilinear_normal, chart_move, chart_off, sample_chart, sample_normals
+from ..sampling import across_pole, bilinear_normal, chart_move_from, chart_off, sample_chart_and_metric, sample_normals
 from ..simulation import FATE_DETACHED, FATE_OFF_EDGE, ModelSimulation, chart_field, local_gravity
 from ..state import DropletState, initial_droplets
 from ..surface import Surface
@@ -79,6 +79,15 @@ def substep(
 CHUNK = 128
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def keep_start(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, width: float,
+               height: float) -> None:
+    """Column j of `advance_frame`'s start-of-step values: gravity and the metric at chart (x, y)."""
+    g_x, g_y, g_n, _, _, _, _, _, jxx, jxy, jyy = sample_chart_and_metric(field, x / width, y / height)
+    start[0, j], start[1, j], start[2, j] = g_x, g_y, g_n
+    start[3, j], start[4, j], start[5, j] = jxx, jxy, jyy
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def advance_frame(
     x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, radius: np.ndarray,
@@ -113,21 +122,28 @@ def advance_frame(
     for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
         lo = chunk * CHUNK
         hi = min(n, lo + CHUNK)
+        # On a curved chart, each drop's gravity and metric where it is (rows g_x, g_y, g_n, j_xx,
+        # j_xy, j_yy): looked up once where a step ends, with the curvature its release test reads,
+        # and kept for the next step, which starts there.
+        start = np.empty((6, hi - lo)) if curved else np.empty((6, 0))
         for i in range(lo, hi):
             segment_count[i] = 0
+            if curved:
+                keep_start(start, i - lo, field, x[i], y[i], width, height)
         for _ in range(substeps):
             # Physics first, in a loop with no early exits, so independent droplets overlap;
             # a retired droplet is stepped too but never written back.
             for i in range(lo, hi):
                 gxi, gyi, gzi = gx, gy, gz
                 if curved:
-                    gxi, gyi, gzi, _, _, _, _, _ = sample_chart(field, x[i] / width, y[i] / height)
+                    gxi, gyi, gzi = start[0, i - lo], start[1, i - lo], start[2, i - lo]
                 px, py, ux, uy = substep(
                     x[i], y[i], vx[i], vy[i], mass[i], normals, width, height, gxi, gyi, gzi,
                     affinity, max_speed, bump_epsilon, bumpy_factor, dt,
                 )
                 if metric:  # the step is true metres in the frame: J^-1 in the chart, the velocity carried along
-                    px, py, c, s = chart_move(field, x[i], y[i], ux * dt, uy * dt, width, height)
+                    px, py, c, s = chart_move_from(field, x[i], y[i], ux * dt, uy * dt, width, height,
+                                                   start[3, i - lo], start[4, i - lo], start[5, i - lo])
                     ux, uy = ux * c + uy * s, uy * c - ux * s
                 live = alive[i]
                 x[i] = px if live else x[i]
@@ -153,7 +169,10 @@ def advance_frame(
                 off = off or (curved and chart_off(field, px / width, py / height))  # off a mesh's faces
                 detached = False
                 if curved and not off:
-                    _, _, g_n, _, _, kxx, kxy, kyy = sample_chart(field, px / width, py / height)
+                    g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy = sample_chart_and_metric(
+                        field, px / width, py / height)
+                    start[0, i - lo], start[1, i - lo], start[2, i - lo] = g_x, g_y, g_n
+                    start[3, i - lo], start[4, i - lo], start[5, i - lo] = jxx, jxy, jyy
                     ux, uy = vx[i], vy[i]
                     pull = mass[i] * (kxx * ux * ux + 2.0 * kxy * ux * uy + kyy * uy * uy + g_n)
                     detached = pull > affinity
@@ -176,6 +195,8 @@ def advance_frame(
                         shift = -width * math.floor(px / width)
                     x[i] = px + shift
                     stamp_x[i] += shift
+                    if curved:  # x + W need not give back the lookup at x to the last bit
+                        keep_start(start, i - lo, field, x[i], y[i], width, height)
 
 
 # --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
