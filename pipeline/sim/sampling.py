@@ -109,17 +109,22 @@ def sample_chart(field: np.ndarray, u: float, v: float) -> tuple[float, ...]:
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def sample_chart_and_metric(field: np.ndarray, u: float, v: float) -> tuple[float, ...]:
-    """`sample_chart`'s eight channels and the metric (j_xx, j_xy, j_yy) at (u, v), blended with one
-    set of corners and weights: the same values as the two lookups, for the cost of one."""
+def sample_chart_and_metric(field: np.ndarray, u: float, v: float, metric: bool) -> tuple[float, ...]:
+    """`sample_chart`'s eight channels and, with `metric`, the metric (j_xx, j_xy, j_yy) at (u, v)
+    (zeros without: a developable kind's kernels never read it), blended with one set of corners and
+    weights: the same values as `sample_chart` and `sample_metric`, for the cost of one lookup."""
     r0, r1, c0, c1, w00, w01, w10, w11 = _chart_weights(field, u, v)
+    jxx = jxy = jyy = 0.0
+    if metric:
+        jxx = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 10)
+        jxy = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 11)
+        jyy = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 12)
     return (
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 0), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 1),
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 2), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 3),
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 4), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 5),
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 6), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 7),
-        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 10), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 11),
-        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 12),
+        jxx, jxy, jyy,
     )
 
 

@@ -50,12 +50,48 @@ def _true_distance2(qx, qy, sx, sy, jxx, jxy, jyy) -> float:
     return ex * ex + ey * ey
 
 
+# Columns of `_capsule_boxes`' rows: the metric at the segment's midpoint, the true texel there and
+# the texel box (r0, r1, c0, c1) the capsule can reach.
+BOX_FIELDS = 8
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def _capsule_boxes(segments: np.ndarray, counts: np.ndarray, first: np.ndarray, width: float, height: float,
+                   rows: int, cols: int, field: np.ndarray) -> np.ndarray:
+    """Per segment (drop i's k-th at row first[i] + k): the metric at its midpoint, the true texel
+    there and its texel box, once, for every band of `stamp_capsules_true` to read."""
+    tw = width / cols
+    th = height / rows
+    boxes = np.empty((first[-1], BOX_FIELDS))
+    for i in numba.prange(segments.shape[0]):
+        for k in range(counts[i]):
+            x0, y0 = segments[i, k, 0], segments[i, k, 1]
+            x1, y1, a = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
+            jxx, jxy, jyy, _, _ = sample_metric(field, 0.5 * (x0 + x1) / width, 0.5 * (y0 + y1) / height)
+            texel = 0.5 * (tw * abs(jxx) + th * abs(jyy))
+            r0, r1, c0, c1 = _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, a + 0.5 * texel, height, tw, th,
+                                          rows, cols)
+            j = first[i] + k
+            boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = jxx, jxy, jyy, texel
+            boxes[j, 4], boxes[j, 5], boxes[j, 6], boxes[j, 7] = r0, r1, c0, c1
+    return boxes
+
+
 def stamp_capsules_true(wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, width: float,
                         height: float, bands: int, field: np.ndarray) -> None:
     """`trail.stamp_capsules` with true distances: a texel is covered where its true distance to the
     segment is under a (fading over one true texel, the mean of its two true sides at the
     segment's midpoint). field: the chart field (`simulation.chart_field`, the metric at 10-12)."""
+    first = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=first[1:])
+    boxes = _capsule_boxes(segments, counts, first, width, height, wetness.shape[0], wetness.shape[1], field)
+    _stamp_true_boxes(wetness, segments, counts, first, boxes, width, height, bands)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def _stamp_true_boxes(wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, first: np.ndarray,
+                      boxes: np.ndarray, width: float, height: float, bands: int) -> None:
+    """The stamping of `stamp_capsules_true`, each segment's metric and box from `_capsule_boxes`."""
     rows, cols = wetness.shape
     tw = width / cols
     th = height / rows
@@ -64,10 +100,9 @@ def stamp_capsules_true(wetness: np.ndarray, segments: np.ndarray, counts: np.nd
             for k in range(counts[i]):
                 x0, y0 = segments[i, k, 0], segments[i, k, 1]
                 x1, y1, a = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
-                jxx, jxy, jyy, _, _ = sample_metric(field, 0.5 * (x0 + x1) / width, 0.5 * (y0 + y1) / height)
-                texel = 0.5 * (tw * abs(jxx) + th * abs(jyy))
-                r0, r1, c0, c1 = _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, a + 0.5 * texel, height, tw, th,
-                                              rows, cols)
+                j = first[i] + k
+                jxx, jxy, jyy, texel = boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3]
+                r0, r1, c0, c1 = int(boxes[j, 4]), int(boxes[j, 5]), int(boxes[j, 6]), int(boxes[j, 7])
                 inv_texel = 1.0 / texel
                 sx = x1 - x0
                 sy = y1 - y0

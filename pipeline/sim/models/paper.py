@@ -80,12 +80,15 @@ CHUNK = 128
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def keep_start(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, width: float,
-               height: float) -> None:
-    """Column j of `advance_frame`'s start-of-step values: gravity and the metric at chart (x, y)."""
-    g_x, g_y, g_n, _, _, _, _, _, jxx, jxy, jyy = sample_chart_and_metric(field, x / width, y / height)
+def look_ahead(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, width: float, height: float,
+               metric: bool) -> tuple[float, float, float, float]:
+    """At chart (x, y), where a drop's next step starts: its gravity (and with `metric` the metric)
+    kept in column j of `advance_frame`'s start-of-step values, and what the release test reads
+    there, (g_n, k_xx, k_xy, k_yy), all from one set of bilinear weights."""
+    g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy = sample_chart_and_metric(field, x / width, y / height, metric)
     start[0, j], start[1, j], start[2, j] = g_x, g_y, g_n
     start[3, j], start[4, j], start[5, j] = jxx, jxy, jyy
+    return g_n, kxx, kxy, kyy
 
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
@@ -129,7 +132,7 @@ def advance_frame(
         for i in range(lo, hi):
             segment_count[i] = 0
             if curved:
-                keep_start(start, i - lo, field, x[i], y[i], width, height)
+                look_ahead(start, i - lo, field, x[i], y[i], width, height, metric)
         for _ in range(substeps):
             # Physics first, in a loop with no early exits, so independent droplets overlap;
             # a retired droplet is stepped too but never written back.
@@ -169,10 +172,7 @@ def advance_frame(
                 off = off or (curved and chart_off(field, px / width, py / height))  # off a mesh's faces
                 detached = False
                 if curved and not off:
-                    g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy = sample_chart_and_metric(
-                        field, px / width, py / height)
-                    start[0, i - lo], start[1, i - lo], start[2, i - lo] = g_x, g_y, g_n
-                    start[3, i - lo], start[4, i - lo], start[5, i - lo] = jxx, jxy, jyy
+                    g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, width, height, metric)
                     ux, uy = vx[i], vy[i]
                     pull = mass[i] * (kxx * ux * ux + 2.0 * kxy * ux * uy + kyy * uy * uy + g_n)
                     detached = pull > affinity
@@ -196,7 +196,7 @@ def advance_frame(
                     x[i] = px + shift
                     stamp_x[i] += shift
                     if curved:  # x + W need not give back the lookup at x to the last bit
-                        keep_start(start, i - lo, field, x[i], y[i], width, height)
+                        look_ahead(start, i - lo, field, x[i], y[i], width, height, metric)
 
 
 # --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
