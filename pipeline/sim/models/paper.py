@@ -169,13 +169,13 @@ def advance_frame(
                         vx[i], vy[i] = -vx[i], -vy[i]
                         stamp_x[i], stamp_y[i] = px, py
                 off = py < 0.0 or py > height or (not wrap_u and (px < 0.0 or px > width))
-                off = off or (curved and chart_off(field, px / width, py / height))  # off a mesh's faces
                 detached = False
                 if curved and not off:
                     g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, width, height, metric)
+                    off = chart_off(field, px / width, py / height)  # off a mesh's faces
                     ux, uy = vx[i], vy[i]
                     pull = mass[i] * (kxx * ux * ux + 2.0 * kxy * ux * uy + kyy * uy * uy + g_n)
-                    detached = pull > affinity
+                    detached = not off and pull > affinity
                 elif gz > 0.0 and not off:  # an overhanging plane: its weight pulls it off
                     detached = mass[i] * gz > affinity
                 gone = off or detached
