@@ -42,9 +42,10 @@ def _true_distance2(qx, qy, sx, sy, jxx, jxy, jyy) -> float:
     tx = jxx * sx + jxy * sy
     ty = jyy * sy
     length2 = tx * tx + ty * ty
-    t = 0.0
-    if length2 > 0.0:
-        t = min(1.0, max(0.0, (px * tx + py * ty) / length2))
+    # The nearest point's parameter along the segment, clamped to [0, 1]: the division only where
+    # it falls inside (the same t as clamping the quotient; with no length, dot is 0 and t is 0).
+    dot = px * tx + py * ty
+    t = 0.0 if dot <= 0.0 else (1.0 if dot >= length2 else dot / length2)
     ex = px - t * tx
     ey = py - t * ty
     return ex * ex + ey * ey
