@@ -81,7 +81,12 @@ def mesh_shot(shot: Shot, mesh: Path) -> Shot:
 
 def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     """The paper's model on the wall as a plane and as a mesh of 4096 triangles, same drops and
-    substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path)."""
+    substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path).
+
+    `bench_mesh((10_000, 100_000), 3.0)`, two runs on 2 shared cores (2026-12-20, load 7-9):
+    mesh/plane 1.47x and 1.17x at 1e4 drops, 1.24x and 1.15x at 1e5 (main: 1.44x and 1.18x,
+    1.46x and 1.45x); slanted/plane 1.86x and 1.77x at 1e4, 1.94x and 2.39x at 1e5 (main: 3.14x
+    and 2.43x, 2.74x and 2.14x). The target is at most 1.5x."""
     rows = []
     print(f"{'droplets':>9} {'plane (substeps/s)':>19} {'mesh':>12} {'mesh/plane cost':>16} "
           f"{'slanted uv':>11} {'slanted/plane':>14}")
@@ -101,7 +106,8 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
             print(f"{count:>9} {plane:>19.3g} {rates[0]:>12.3g} {plane / rates[0]:>15.2f}x "
                   f"{rates[1]:>11.3g} {plane / rates[1]:>13.2f}x")
     print("mesh: the chart field (local gravity, curvature, on-surface) sampled per drop and substep;")
-    print("slanted uv: also the metric (two lookups a step) and the frame's turn (model.md 1)")
+    print("slanted uv: also the metric (one lookup a step, at its midpoint: the start's is kept from the last")
+    print("step's end), the frame's turn (model.md 1) and the trail at its true width")
     return rows
 
 
