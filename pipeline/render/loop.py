@@ -14,13 +14,16 @@ sheet) then run on the frames on disk.
 from __future__ import annotations
 
 import contextlib
+import gc
 import hashlib
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import Executor, Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -101,6 +104,34 @@ def _quiet_stderr():
     finally:
         os.dup2(saved, 2)
         os.close(saved)
+
+
+_collector_lock = threading.Lock()
+_collector_holds = [0, False]  # render loops running, and whether the collector was on before the first
+
+
+@contextlib.contextmanager
+def collect_between_frames():
+    """Turn Python's automatic cyclic garbage collection off for the block; the caller collects
+    the young generations itself (`gc.collect(1)`) between frames.
+
+    The collector runs on whichever thread allocates when a threshold is crossed. Inside a render
+    loop that can be the frame I/O thread while drjit runs a frame's kernels with the GIL
+    released, and a cycle holding an old Mitsuba scene freed there tears down shared JIT state
+    under the running render (a segmentation fault). Counted, so overlapping
+    loops in one process restore the collector only when the last one ends."""
+    with _collector_lock:
+        if _collector_holds[0] == 0:
+            _collector_holds[1] = gc.isenabled()
+            gc.disable()
+        _collector_holds[0] += 1
+    try:
+        yield
+    finally:
+        with _collector_lock:
+            _collector_holds[0] -= 1
+            if _collector_holds[0] == 0 and _collector_holds[1]:
+                gc.enable()
 
 
 def frame_attributes(
@@ -203,6 +234,12 @@ class RenderResult:
         return next(iter(self.finished.get("contact_sheet", [])), None)
 
 
+def droplet_table(sim: ShotPaths, frame: int) -> dict[str, np.ndarray] | None:
+    """Frame `frame`'s droplet table from the simulation `sim`, None before frame 1 or if absent."""
+    path = sim.droplets(frame)
+    return read_droplets(path) if frame >= 1 and path.is_file() else None
+
+
 class ShotRenderer:
     """One loaded scene for a shot; `render_frame(f)` updates it to frame f and renders."""
 
@@ -237,7 +274,9 @@ class ShotRenderer:
         # Drops that let go, read from the earlier frames' tables once each (render/falling.py).
         from .falling import DetachedCache
 
-        self._detached = DetachedCache(shot, self._table)
+        # A reader that does not hold the renderer: a cycle through it would leave the scene to
+        # the cyclic collector, which may run on the I/O thread while another scene renders.
+        self._detached = DetachedCache(shot, partial(droplet_table, sim))
         first = self.frame_data(frames[0])
         self.scene = mi.load_dict(
             scene_dict(shot, self.surface, first, self.pool_size, geometry_plan=self.plan.geometry_plan,
@@ -267,10 +306,6 @@ class ShotRenderer:
     def prefetch(self, frame: int, executor: Executor) -> None:
         """Start reading and staging `frame` on `executor`; `update(frame)` will use it."""
         self._pending = (frame, executor.submit(self._read, frame))
-
-    def _table(self, frame: int) -> dict[str, np.ndarray] | None:
-        path = self.sim.droplets(frame)
-        return read_droplets(path) if frame >= 1 and path.is_file() else None
 
     def falling(self, frame: int):
         """The drops `frame` shows falling (render/falling.py), None where the plan has no pool."""
@@ -474,9 +509,10 @@ def _render_frames(
     spp = shot.render.spp
     # Reading frame f + 1 and writing frame f - 1 run on a worker thread while frame f
     # renders (drjit releases the GIL while its kernels run), hiding the file I/O.
-    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-io") as io:
+    with collect_between_frames(), ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-io") as io:
         writing: Future | None = None
         for done, frame in enumerate(todo, start=1):
+            gc.collect(1)  # here, between renders; never on the I/O thread (collect_between_frames)
             start = time.perf_counter()
             upcoming = (todo[done], io) if done < len(todo) else None
             image = renderer.render_frame(frame, spp=spp, seed=frame, then=upcoming)

@@ -346,6 +346,47 @@ def simulated_renderer(
     return ShotRenderer(shot, ShotPaths(sim), [2], variant)
 
 
+def test_a_dropped_renderer_is_freed_at_once_not_left_to_the_cyclic_collector(tmp_path, render_variant):
+    # The collector may run on the frame I/O thread while another scene renders: a renderer (and
+    # its Mitsuba scene) kept alive only by a reference cycle would be torn down there.
+    import gc
+    import weakref
+
+    renderer = simulated_renderer(tmp_path, render_variant, (32, 18), 1)
+    renderer.render_frame(2)
+    gone = weakref.ref(renderer)
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        del renderer
+        assert gone() is None, "a reference cycle holds the renderer"
+    finally:
+        if was:
+            gc.enable()
+
+
+def test_the_render_loop_collects_garbage_only_between_frames_and_restores_the_collector(tmp_path, render_variant):
+    import gc
+
+    from pipeline.config import load_shot
+    from pipeline.io.simframes import ShotPaths
+    from pipeline.render.loop import collect_between_frames, render_shot
+
+    shot_file = write_shot(tmp_path, TINY.replace("frames = 6", "frames = 3"))
+    shot = load_shot(shot_file).with_overrides("render", resolution=(32, 18), spp=1)
+    assert main(["simulate", str(shot_file), "--out", str(tmp_path / "o")]) == 0
+    seen = []
+    assert gc.isenabled()
+    render_shot(shot, ShotPaths(tmp_path / "o"), [1, 2, 3], render_variant,
+                progress=lambda done, total: seen.append(gc.isenabled()))
+    assert seen == [True, False, False, False] and gc.isenabled()  # off from the first frame, on after
+    with collect_between_frames():  # overlapping loops: on again only when the last one ends
+        with collect_between_frames():
+            assert not gc.isenabled()
+        assert not gc.isenabled()
+    assert gc.isenabled()
+
+
 # 96x54 at 24 spp: passes of 16 and 8 spp (drjit's 16K-lane work blocks); 33x17 at 64 spp: a
 # wavefront small enough that drjit would cut it into blocks that split pixels.
 @pytest.mark.parametrize(("resolution", "spp"), [((96, 54), 24), ((33, 17), 64)], ids=["24spp", "small-64spp"])
