@@ -107,16 +107,19 @@ class DropletPath:
         return dr.select(alive, 0.0, T), crossed
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
+        # A path ends on a light that reflects nothing (the backplate, the studio window: black
+        # diffuse), without the shadow ray and the bounce its surface would still be given.
+        black_lights = _black_emitters(scene)
         if not self.split:
-            L, valid_ray = self.trace(scene, sampler, mi.Ray3f(ray), mi.Bool(active))
+            L, valid_ray = self.trace(scene, sampler, mi.Ray3f(ray), mi.Bool(active), black_lights)
         else:
-            L, valid_ray = self.sample_split(scene, sampler, mi.Ray3f(ray), mi.Bool(active))
+            L, valid_ray = self.sample_split(scene, sampler, mi.Ray3f(ray), mi.Bool(active), black_lights)
         if self.clamp > 0:  # scale the whole sample, so a clamped firefly keeps its hue
             peak = dr.max(L)
             L = dr.select(peak > self.clamp, L * (self.clamp / peak), L)
         return L, valid_ray, []
 
-    def sample_split(self, scene, sampler, ray, active):
+    def sample_split(self, scene, sampler, ray, active, black_lights):
         """A camera ray whose first hit is a drop or the pane (delta reflection and transmission,
         nothing smooth) follows both: the reflected lobes weighted by their Fresnel energy, then
         the transmitted ones by theirs (each branch samples only its own lobes: the BSDF context's
@@ -141,14 +144,14 @@ class DropletPath:
         (go_r, bs_r, weight_r), (go_t, bs_t, weight_t) = branches
         zero = mi.Spectrum(0.0)
         L_reflected, _ = self.trace(
-            scene, sampler, si.spawn_ray(si.to_world(bs_r.wo)), go_r, beta=dr.select(go_r, weight_r, zero),
-            eta=dr.select(go_r, bs_r.eta, 1.0), depth=mi.UInt32(1), prev_si=si, prev_bsdf_pdf=bs_r.pdf,
-            through_drop=mi.Bool(False),
+            scene, sampler, si.spawn_ray(si.to_world(bs_r.wo)), go_r, black_lights,
+            beta=dr.select(go_r, weight_r, zero), eta=dr.select(go_r, bs_r.eta, 1.0), depth=mi.UInt32(1),
+            prev_si=si, prev_bsdf_pdf=bs_r.pdf, through_drop=mi.Bool(False),
         )
         unsplit = active & ~split
         L, valid_ray = self.trace(
             scene, sampler, dr.select(go_t, si.spawn_ray(si.to_world(bs_t.wo)), mi.Ray3f(ray)), unsplit | go_t,
-            beta=dr.select(go_t, weight_t, mi.Spectrum(1.0)), eta=dr.select(go_t, bs_t.eta, 1.0),
+            black_lights, beta=dr.select(go_t, weight_t, mi.Spectrum(1.0)), eta=dr.select(go_t, bs_t.eta, 1.0),
             depth=dr.select(go_t, mi.UInt32(1), mi.UInt32(0)),
             prev_si=dr.select(go_t, si, dr.zeros(mi.SurfaceInteraction3f)),
             prev_bsdf_pdf=dr.select(go_t, bs_t.pdf, 1.0), through_drop=go_t, first_hit=(si, unsplit),
@@ -156,11 +159,12 @@ class DropletPath:
         return L + dr.select(go_r, L_reflected, zero), valid_ray | split
 
     @dr.syntax
-    def trace(self, scene, sampler, ray, active, beta=None, eta=None, depth=None, prev_si=None,
+    def trace(self, scene, sampler, ray, active, black_lights, beta=None, eta=None, depth=None, prev_si=None,
               prev_bsdf_pdf=None, through_drop=None, first_hit=None):
-        """(L, valid): the path from `ray`; the keywords continue a path whose previous vertex was
-        a delta one (`prev_si`, at `depth`, throughput `beta`), as sample_split's branches do;
-        `first_hit` = (si, known): `ray`'s hit where `known`, not intersected again."""
+        """(L, valid): the path from `ray`, ended on `black_lights` (_black_emitters); the keywords
+        continue a path whose previous vertex was a delta one (`prev_si`, at `depth`, throughput
+        `beta`), as sample_split's branches do; `first_hit` = (si, known): `ray`'s hit where
+        `known`, not intersected again."""
         bsdf_ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
         L = mi.Spectrum(0.0)
@@ -178,10 +182,6 @@ class DropletPath:
         smooth_p = mi.Point3f(0.0)  # that vertex's position and the pdf of its BSDF sample
         smooth_pdf = mi.Float(0.0)
         known_si, known = (None, None) if first_hit is None else (first_hit[0], mi.Bool(first_hit[1]))
-
-        # A path ends on a light that reflects nothing (the backplate, the studio window: black
-        # diffuse), without the shadow ray and the bounce its surface would still be given.
-        black_lights = _black_emitters(scene)
 
         while active:
             if dr.hint(first_hit is None, mode="scalar"):
