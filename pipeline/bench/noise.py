@@ -3,15 +3,15 @@
 For the default shot and window_rain, one mid-shot frame at a small resolution: the RMSE (linear
 RGB) against a high-spp `independent` reference (rendered once, cached in the temp folder under
 the reference shot's render key) for each sampler at 16, 64 and 256 spp; seconds per frame (the
-faster of two; the render passes, the frame's data already in the scene); the seconds each
-sampler needs to reach `independent`'s noise at 64 spp, and its RMSE at the time `independent`
-takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured points); then the same after OIDN
-denoising (guides and denoiser timed too). The reference's own noise is measured (two halves)
-and taken out of each RMSE. All ratios are against `independent` measured in this run.
+fastest of TIMING_ROUNDS, every row timed in turn each round; the render passes, the frame's data
+already in the scene); the seconds each sampler needs to reach `independent`'s noise at 64 spp,
+and its RMSE at the time `independent` takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured
+points); then the same after OIDN denoising (guides and denoiser timed too). The reference's own
+noise is measured (two halves) and taken out of each RMSE. All ratios are against `independent` measured in this run.
 
-Then the adaptive rows (docs/rendering.md, samples where the noise is): `multijitter` at fixed spp (today's frame), with
-render.split, and with render.noise_threshold at each of THRESHOLDS (with and without split):
-RMSE, seconds and mean spp of each (its rows timed in interleaved rounds, TIMING_ROUNDS), the
+Then the adaptive rows (docs/rendering.md, samples where the noise is): `multijitter` at fixed
+spp (today's frame), with render.split, and with render.noise_threshold at each of THRESHOLDS
+(with and without split): RMSE, seconds and mean spp of each (timed as the sampler rows), the
 seconds each way needs to reach the fixed 64 spp frame's RMSE and its RMSE at that frame's time
 (its threshold rows as the points of one curve), noisy and denoised, and a picture of the spp per
 pixel (PNG in the cache folder). The reference splits at the drops and the pane (unbiased, and
@@ -123,41 +123,6 @@ def rmse_at(points: list[tuple[float, float]], seconds: float) -> float:
     return r * math.sqrt(t / seconds)
 
 
-def _measure(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_levels, keep=None) -> dict:
-    """{spp: (seconds, rmse, seconds with denoising, rmse denoised, bias, mean spp)} for the shot's
-    sampler; `keep` (a dict): gets the last level's spp per pixel ("spp") and image ("image")."""
-    from ..render.denoise import denoise
-    from ..render.loop import ShotRenderer
-
-    renderer = ShotRenderer(shot.with_overrides("render", denoise=True), sim, [frame], variant)
-    renderer.render_frame(frame, spp=4, seed=frame)  # compiles the kernels (not timed)
-    renderer.denoise_guides(renderer.render_frame(frame, spp=4), frame)
-    # The scene now stays at this frame. A batch reads and uploads frame f + 1 while f renders
-    # (loop.render_shot); here every call would read it again from disk, a fixed cost (measured
-    # about 0.5 s at 160x90 on this machine) that is no sampler's and would flatten every ratio.
-    renderer.update = lambda frame: None
-    out = {}
-    for spp in spp_levels:
-        # Some samplers bake the sample count into the kernel: compile at this spp first, untimed.
-        # Then the faster of two timed frames (the machine is shared: the slower one is its noise).
-        renderer.render_frame(frame, spp=spp, seed=frame + 1)
-        seconds = seconds_dn = math.inf
-        for _ in range(2):
-            start = _clock()
-            image = renderer.render_frame(frame, spp=spp, seed=frame)
-            rendered = _clock()
-            albedo, normal = renderer.denoise_guides(image, frame)
-            clean = denoise(image[..., :3], albedo, normal)
-            seconds = min(seconds, rendered - start)
-            seconds_dn = min(seconds_dn, _clock() - start)
-        bias = float(image[..., :3].mean() / ref.mean() - 1)  # a sampler must not change the picture
-        mean_spp = float(renderer.spp_map.mean()) if renderer.spp_map is not None else float(spp)
-        out[spp] = (seconds, _rmse(image, ref, ref_mse), seconds_dn, _rmse(clean, ref, ref_mse), bias, mean_spp)
-        if keep is not None:
-            keep.update(spp=renderer.spp_map, image=image, clean=clean)
-    return out
-
-
 def _table(name: str, results: dict, col: int, baseline: dict) -> None:
     """Print RMSE and time per spp, and the equal-noise / equal-time ratios against the baseline."""
     base = [(v[col], v[col + 1]) for v in baseline.values()]
@@ -217,21 +182,18 @@ def bench_noise(
 
 
 def _sampler_rows(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_levels, samplers) -> dict:
-    """The sampler rows of one shot, printed, and the preview line."""
-    results = {}
-    for sampler in samplers:
-        results[sampler] = _measure(
-            shot.with_overrides("render", sampler=sampler), sim, frame, variant, ref, ref_mse, spp_levels
-        )
+    """The sampler rows of one shot, printed, and the preview line: {sampler: {spp: measurement}}
+    (`_timed_rows`: every sampler's levels and the preview measured together)."""
+    renderers = {s: _ready_renderer(shot.with_overrides("render", sampler=s), sim, frame, variant) for s in samplers}
+    preview = (BASELINE, "preview")
+    cells = [((s, spp), renderers[s], spp) for s in samplers for spp in spp_levels]
+    timed, _ = _timed_rows([*cells, (preview, renderers[BASELINE], PREVIEW_SPP[1])], frame, ref, ref_mse)
+    results = {s: {spp: timed[s, spp] for spp in spp_levels} for s in samplers}
     _table("noisy", results, 0, results[BASELINE])
     _table("oidn", results, 2, results[BASELINE])
-    preview = {
-        s: _measure(shot.with_overrides("render", sampler=s), sim, frame, variant, ref, ref_mse, [spp])[spp]
-        for s, spp in ((BASELINE, PREVIEW_SPP[1]),)
-    }
     best = min(samplers, key=lambda s: results[s][min(spp_levels)][3])
     lo = results[best][min(spp_levels)]
-    b = preview[BASELINE]
+    b = timed[preview]
     print(
         f"  preview: {BASELINE} {PREVIEW_SPP[1]} spp denoised RMSE {b[3]:.4f} in {b[2]:.2f} s; "
         f"{best} {min(spp_levels)} spp denoised {lo[3]:.4f} in {lo[2]:.2f} s ({lo[3] / b[3]:.2f}x the RMSE, "
@@ -246,11 +208,8 @@ ADAPTIVE_BASELINE = "multijitter"
 def bench_adaptive(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse, spp_levels,
                    thresholds=THRESHOLDS, max_spp: int = ADAPTIVE_MAX_SPP) -> dict:
     """The adaptive rows of one shot: {way: {label: measurement}}; prints them and the ratios
-    against fixed-spp multijitter at TARGET_SPP measured here, and writes the spp picture.
-
-    Every row's frame is rendered once for its RMSE (a function of the seed alone), then all rows
-    are timed in turn, TIMING_ROUNDS times over, each keeping its fastest: on a machine shared with
-    other jobs a burst of load then slows one round of every row, not all the timings of one."""
+    against fixed-spp multijitter at TARGET_SPP measured here, and writes the spp picture. All
+    rows of the shot are measured together (`_timed_rows`)."""
     base = shot.with_overrides("render", sampler=ADAPTIVE_BASELINE)
     ways = {
         "fixed": (base.with_overrides("render", split=False), None),
@@ -258,33 +217,22 @@ def bench_adaptive(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse,
         "adaptive": (base.with_overrides("render", split=False), thresholds),
         "adaptive+split": (base.with_overrides("render", split=True), thresholds),
     }
-    rows = {way: {} for way in ways}
-    cells = []  # (way, label, renderer, spp)
+    cells = []  # ((way, label), renderer, spp)
     for way, (way_shot, levels) in ways.items():
         if levels is None:
             renderer = _ready_renderer(way_shot, sim, frame, variant)
-            cells += [(way, spp, renderer, spp) for spp in spp_levels]
+            cells += [((way, spp), renderer, spp) for spp in spp_levels]
         else:
             for threshold in levels:
                 adaptive = way_shot.with_overrides(
                     "render", noise_threshold=threshold, min_spp=ADAPTIVE_MIN_SPP, spp=max_spp
                 )
-                cells.append((way, threshold, _ready_renderer(adaptive, sim, frame, variant), max_spp))
-    picture: dict = {}
-    for way, label, renderer, spp in cells:
-        rows[way][label] = _frame_errors(renderer, frame, spp, ref, ref_mse)
-        if way == "adaptive+split" and label == thresholds[len(thresholds) // 2]:
-            picture = {"spp": renderer.spp_map, "image": rows[way][label].pop("image")}
-        rows[way][label].pop("image", None)
-    seconds = {(way, label): [math.inf, math.inf] for way, label, _, _ in cells}
-    for _ in range(TIMING_ROUNDS):
-        for way, label, renderer, spp in cells:
-            render_s, denoise_s = _frame_seconds(renderer, frame, spp)
-            best = seconds[way, label]
-            best[0], best[1] = min(best[0], render_s), min(best[1], denoise_s)
-    for way, label, _, _ in cells:
-        m, (render_s, denoise_s) = rows[way][label], seconds[way, label]
-        rows[way][label] = (render_s, m["rmse"], render_s + denoise_s, m["rmse_dn"], m["bias"], m["mean_spp"])
+                cells.append(((way, threshold), _ready_renderer(adaptive, sim, frame, variant), max_spp))
+    timed, errors = _timed_rows(cells, frame, ref, ref_mse)
+    rows: dict = {way: {} for way in ways}
+    for (way, label), row in timed.items():
+        rows[way][label] = row
+    picture = errors.get(("adaptive+split", thresholds[len(thresholds) // 2]), {})
     _adaptive_table(rows)
     if picture.get("spp") is not None:
         path = cache_dir() / f"{shot.shot.name}-{shot.render.resolution[0]}x{shot.render.resolution[1]}-spp.png"
@@ -293,7 +241,7 @@ def bench_adaptive(shot, sim: ShotPaths, frame: int, variant: str, ref, ref_mse,
     return rows
 
 
-# Rounds of timing every adaptive row in turn (bench_adaptive): each row's fastest is its time.
+# Rounds of timing every row of a shot in turn (_timed_rows): each row's fastest is its time.
 TIMING_ROUNDS = int(os.environ.get("BENCH_NOISE_ROUNDS", "3"))
 
 
@@ -304,10 +252,32 @@ def _ready_renderer(shot, sim: ShotPaths, frame: int, variant: str):
     renderer = ShotRenderer(shot.with_overrides("render", denoise=True), sim, [frame], variant)
     renderer.render_frame(frame, spp=4, seed=frame)
     renderer.denoise_guides(renderer.render_frame(frame, spp=4), frame)
-    # As in _measure: a batch stages the next frame while one renders; reading it again from disk
-    # for every timed call would be a fixed cost that is no way's.
+    # The scene now stays at this frame. A batch reads and uploads frame f + 1 while f renders
+    # (loop.render_shot); here every timed call would read it again from disk, a fixed cost
+    # (measured about 0.5 s at 160x90 on this machine) that is no sampler's and would flatten every ratio.
     renderer.update = lambda frame: None
     return renderer
+
+
+def _timed_rows(cells, frame: int, ref, ref_mse) -> tuple[dict, dict]:
+    """({key: (seconds, rmse, seconds with denoising, rmse denoised, bias, mean spp)}, {key: the
+    errors' dict, with the frame and its spp per pixel}) for `cells`, (key, ready renderer, spp).
+
+    Every cell's frame is rendered once for its RMSE (a function of the seed alone), then all cells
+    are timed in turn, TIMING_ROUNDS times over, each keeping its fastest: on a machine shared with
+    other jobs a burst of load then slows one round of every cell, not all the timings of one."""
+    errors = {key: _frame_errors(renderer, frame, spp, ref, ref_mse) for key, renderer, spp in cells}
+    seconds = {key: [math.inf, math.inf] for key, _, _ in cells}
+    for _ in range(TIMING_ROUNDS):
+        for key, renderer, spp in cells:
+            render_s, denoise_s = _frame_seconds(renderer, frame, spp)
+            best = seconds[key]
+            best[0], best[1] = min(best[0], render_s), min(best[1], denoise_s)
+    rows = {}
+    for key, _, _ in cells:
+        m, (render_s, denoise_s) = errors[key], seconds[key]
+        rows[key] = (render_s, m["rmse"], render_s + denoise_s, m["rmse_dn"], m["bias"], m["mean_spp"])
+    return rows, errors
 
 
 def _frame_errors(renderer, frame: int, spp: int, ref, ref_mse) -> dict:
@@ -317,9 +287,10 @@ def _frame_errors(renderer, frame: int, spp: int, ref, ref_mse) -> dict:
     renderer.render_frame(frame, spp=spp, seed=frame + 1)  # kernels that bake the count in: compiled here
     image = renderer.render_frame(frame, spp=spp, seed=frame)
     clean = denoise(image[..., :3], *renderer.denoise_guides(image, frame))
-    mean_spp = float(renderer.spp_map.mean()) if renderer.spp_map is not None else float(spp)
+    spp_map = None if renderer.spp_map is None else renderer.spp_map.copy()
+    mean_spp = float(spp_map.mean()) if spp_map is not None else float(spp)
     return {"rmse": _rmse(image, ref, ref_mse), "rmse_dn": _rmse(clean, ref, ref_mse), "image": image,
-            "bias": float(image[..., :3].mean() / ref.mean() - 1), "mean_spp": mean_spp}
+            "spp": spp_map, "bias": float(image[..., :3].mean() / ref.mean() - 1), "mean_spp": mean_spp}
 
 
 def _frame_seconds(renderer, frame: int, spp: int) -> tuple[float, float]:
