@@ -54,8 +54,9 @@ SIMULATION_VERSION = 3
 # Bumped whenever the simulation's numerics change on the charts it is hashed for (a chart that is
 # not developable, a mesh whose v wraps) and nowhere else, so the plane's and the cylinder's keys
 # stay. 1: the pinning field drawn over the surface's points, the contact line and the footprint
-# read in true metres; v wrapping on a mesh.
-CURVED_CHART_VERSION = 1
+# read in true metres; v wrapping on a mesh. 2: a step's J^-1 from two independent reciprocals (its
+# rounding, not its value: the same inverse of the same bilinear metric).
+CURVED_CHART_VERSION = 2
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
 # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights; 4: the wet
 # material mixed by W per lookup (wetmix), drop meshes cut to the frame's drops, the wet pane (wetglass).

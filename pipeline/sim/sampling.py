@@ -149,6 +149,15 @@ def sample_metric(field: np.ndarray, u: float, v: float) -> tuple[float, float, 
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def metric_inverse(jxx: float, jxy: float, jyy: float) -> tuple[float, float, float]:
+    """J^-1 = (i_xx, i_xy, i_yy) of the metric (j_xx, j_xy, j_yy), upper triangular as J: its two
+    divisions independent, so neither waits for the other."""
+    ixx = 1.0 / jxx
+    iyy = 1.0 / jyy
+    return ixx, -jxy * ixx * iyy, iyy
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def chart_move(field: np.ndarray, px: float, py: float, dx: float, dy: float, width: float,
                height: float) -> tuple[float, float, float, float]:
     """A drop at chart (px, py) metres moving (dx, dy) true metres in its frame (X^, V^): the chart
@@ -157,20 +166,25 @@ def chart_move(field: np.ndarray, px: float, py: float, dx: float, dy: float, wi
     (half the turn), J^-1 of it. Components (a, b) in the old frame are (a cos + b sin, b cos - a sin)
     in the new one: parallel transport, so a free drop follows a geodesic; second order in the step."""
     jxx, jxy, jyy, _, _ = sample_metric(field, px / width, py / height)
-    return chart_move_from(field, px, py, dx, dy, width, height, jxx, jxy, jyy)
+    ixx, ixy, iyy = metric_inverse(jxx, jxy, jyy)
+    return chart_move_from(field, px, py, dx, dy, width, height, ixx, ixy, iyy)
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def chart_move_from(field: np.ndarray, px: float, py: float, dx: float, dy: float, width: float, height: float,
-                    jxx: float, jxy: float, jyy: float) -> tuple[float, float, float, float]:
-    """`chart_move` given the metric (jxx, jxy, jyy) at the start (px, py), as a kernel that kept it
-    from the lookup at the end of the drop's last step has it: one metric lookup a step, not two."""
-    cy = dy / jyy
-    cx = (dx - jxy * cy) / jxx
+                    ixx: float, ixy: float, iyy: float) -> tuple[float, float, float, float]:
+    """`chart_move` given J^-1 (`metric_inverse`) at the start (px, py), as a kernel that kept it
+    from the lookup at the end of the drop's last step has it: one metric lookup a step, not two,
+    and the start's divisions off the step's chain."""
+    cx = ixx * dx + ixy * dy
+    cy = iyy * dy
     jxx, jxy, jyy, turn_x, turn_y = sample_metric(field, (px + 0.5 * cx) / width, (py + 0.5 * cy) / height)
+    ixx, ixy, iyy = metric_inverse(jxx, jxy, jyy)
     c, s = _cos_sin(0.5 * (turn_x * cx + turn_y * cy))
-    cy = (dy * c - dx * s) / jyy
-    cx = (dx * c + dy * s - jxy * cy) / jxx
+    rx = dx * c + dy * s
+    ry = dy * c - dx * s
+    cx = ixx * rx + ixy * ry
+    cy = iyy * ry
     c, s = _cos_sin(turn_x * cx + turn_y * cy)
     return px + cx, py + cy, c, s
 

@@ -24,7 +24,15 @@ import numpy as np
 
 from ...config import Shot
 from ...geometry import contact_radius_from_mass
-from ..sampling import across_pole, bilinear_normal, chart_move_from, chart_off, sample_chart_and_metric, sample_normals
+from ..sampling import (
+    across_pole,
+    bilinear_normal,
+    chart_move_from,
+    chart_off,
+    metric_inverse,
+    sample_chart_and_metric,
+    sample_normals,
+)
 from ..simulation import FATE_DETACHED, FATE_OFF_EDGE, ModelSimulation, chart_field, local_gravity
 from ..state import DropletState, initial_droplets
 from ..surface import Surface
@@ -82,12 +90,13 @@ CHUNK = 128
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def look_ahead(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, width: float, height: float,
                metric: bool) -> tuple[float, float, float, float]:
-    """At chart (x, y), where a drop's next step starts: its gravity (and with `metric` the metric)
-    kept in column j of `advance_frame`'s start-of-step values, and what the release test reads
-    there, (g_n, k_xx, k_xy, k_yy), all from one set of bilinear weights."""
+    """At chart (x, y), where a drop's next step starts: its gravity (and with `metric` the metric's
+    inverse, `chart_move_from`'s) kept in column j of `advance_frame`'s start-of-step values, and
+    what the release test reads there, (g_n, k_xx, k_xy, k_yy), all from one set of bilinear weights."""
     g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy = sample_chart_and_metric(field, x / width, y / height, metric)
     start[0, j], start[1, j], start[2, j] = g_x, g_y, g_n
-    start[3, j], start[4, j], start[5, j] = jxx, jxy, jyy
+    if metric:
+        start[3, j], start[4, j], start[5, j] = metric_inverse(jxx, jxy, jyy)
     return g_n, kxx, kxy, kyy
 
 
@@ -126,8 +135,8 @@ def advance_frame(
     for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
         lo = chunk * CHUNK
         hi = min(n, lo + CHUNK)
-        # On a curved chart, each drop's gravity and metric where it is (rows g_x, g_y, g_n, j_xx,
-        # j_xy, j_yy): looked up once where a step ends, with the curvature its release test reads,
+        # On a curved chart, each drop's gravity and metric where it is (rows g_x, g_y, g_n and J^-1's
+        # i_xx, i_xy, i_yy): looked up once where a step ends, with the curvature its release test reads,
         # and kept for the next step, which starts there.
         start = np.empty((6, hi - lo)) if curved else np.empty((6, 0))
         for i in range(lo, hi):
