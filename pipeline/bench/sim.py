@@ -83,10 +83,12 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     """The paper's model on the wall as a plane and as a mesh of 4096 triangles, same drops and
     substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path).
 
-    `bench_mesh((10_000, 100_000), 3.0)`, two runs on 2 shared cores (2026-12-20, load 7-9):
-    mesh/plane 1.47x and 1.17x at 1e4 drops, 1.24x and 1.15x at 1e5 (main: 1.44x and 1.18x,
-    1.46x and 1.45x); slanted/plane 1.86x and 1.77x at 1e4, 1.94x and 2.39x at 1e5 (main: 3.14x
-    and 2.43x, 2.74x and 2.14x). The target is at most 1.5x."""
+    `bench_mesh((10_000, 100_000), 3.0)`, two runs each of the commit before J^-1 by independent
+    reciprocals and of it, interleaved, on 2 shared cores (2026-12-21, load 1.2-1.4): mesh/plane
+    1.68x and 1.27x at 1e4 drops, 1.28x and 1.50x at 1e5 before, 1.38x and 2.06x, 1.39x and 1.21x
+    after; slanted/plane 2.34x and 1.71x at 1e4, 1.86x and 1.99x at 1e5 before, 1.94x and 3.35x,
+    1.97x and 2.25x after: within the noise. The target is at most 1.5x; what the slanted mesh
+    pays more is mostly memory (docs/benchmarks.md)."""
     rows = []
     print(f"{'droplets':>9} {'plane (substeps/s)':>19} {'mesh':>12} {'mesh/plane cost':>16} "
           f"{'slanted uv':>11} {'slanted/plane':>14}")
