@@ -100,6 +100,12 @@ def sample_chart(field: np.ndarray, u: float, v: float) -> tuple[float, ...]:
     u (a curved chart's u is an angle round it) and clamped in v: local gravity (g_x, g_y, g_n),
     wind (w_x, w_y) and curvature (k_xx, k_xy, k_yy)."""
     r0, r1, c0, c1, w00, w01, w10, w11 = _chart_weights(field, u, v)
+    return _chart_channels(field, r0, r1, c0, c1, w00, w01, w10, w11)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def _chart_channels(field: np.ndarray, r0, r1, c0, c1, w00, w01, w10, w11) -> tuple[float, ...]:
+    """`sample_chart`'s eight channels, blended with the given corners and weights."""
     return (
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 0), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 1),
         _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 2), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 3),
@@ -119,13 +125,8 @@ def sample_chart_and_metric(field: np.ndarray, u: float, v: float, metric: bool)
         jxx = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 10)
         jxy = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 11)
         jyy = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 12)
-    return (
-        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 0), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 1),
-        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 2), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 3),
-        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 4), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 5),
-        _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 6), _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 7),
-        jxx, jxy, jyy,
-    )
+    g_x, g_y, g_n, w_x, w_y, kxx, kxy, kyy = _chart_channels(field, r0, r1, c0, c1, w00, w01, w10, w11)
+    return g_x, g_y, g_n, w_x, w_y, kxx, kxy, kyy, jxx, jxy, jyy
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)

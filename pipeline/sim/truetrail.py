@@ -58,9 +58,10 @@ BOX_FIELDS = 8
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def _capsule_boxes(segments: np.ndarray, counts: np.ndarray, first: np.ndarray, width: float, height: float,
-                   rows: int, cols: int, field: np.ndarray) -> np.ndarray:
+                   rows: int, cols: int, field: np.ndarray, widen: float = 1.0) -> np.ndarray:
     """Per segment (drop i's k-th at row first[i] + k): the metric at its midpoint, the true texel
-    there and its texel box, once, for every band of `stamp_capsules_true` to read."""
+    there and its texel box (all a stamp of true radius column 4 x `widen` can reach, plus half a
+    true texel), once, for every band of `stamp_capsules_true` or `stamp_tracks_true` to read."""
     tw = width / cols
     th = height / rows
     boxes = np.empty((first[-1], BOX_FIELDS))
@@ -70,8 +71,8 @@ def _capsule_boxes(segments: np.ndarray, counts: np.ndarray, first: np.ndarray, 
             x1, y1, a = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
             jxx, jxy, jyy, _, _ = sample_metric(field, 0.5 * (x0 + x1) / width, 0.5 * (y0 + y1) / height)
             texel = 0.5 * (tw * abs(jxx) + th * abs(jyy))
-            r0, r1, c0, c1 = _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, a + 0.5 * texel, height, tw, th,
-                                          rows, cols)
+            r0, r1, c0, c1 = _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, a * widen + 0.5 * texel, height, tw,
+                                          th, rows, cols)
             j = first[i] + k
             boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = jxx, jxy, jyy, texel
             boxes[j, 4], boxes[j, 5], boxes[j, 6], boxes[j, 7] = r0, r1, c0, c1
@@ -118,13 +119,26 @@ def _stamp_true_boxes(wetness: np.ndarray, segments: np.ndarray, counts: np.ndar
                         wetness[r, c] = max(wetness[r, c], cover)
 
 
-@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def stamp_tracks_true(
     wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, width: float, height: float, bands: int,
     cos_r: np.ndarray, cosr_mean: float, cosr_sd: float, edge_reach: float, field: np.ndarray,
 ) -> None:
     """`tracks.stamp_tracks` with true distances (column 4 the track's true half width): the film
     sqrt(1 - (d / R)^2) at true distance d from the path, R = local half width + half a true texel."""
+    first = np.zeros(len(counts) + 1, dtype=np.int64)
+    np.cumsum(counts, out=first[1:])
+    boxes = _capsule_boxes(segments, counts, first, width, height, wetness.shape[0], wetness.shape[1], field,
+                           1.0 + edge_reach * EDGE_Z_MAX)
+    _stamp_track_boxes(wetness, segments, counts, first, boxes, width, height, bands, cos_r, cosr_mean, cosr_sd,
+                       edge_reach)
+
+
+@numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
+def _stamp_track_boxes(
+    wetness: np.ndarray, segments: np.ndarray, counts: np.ndarray, first: np.ndarray, boxes: np.ndarray,
+    width: float, height: float, bands: int, cos_r: np.ndarray, cosr_mean: float, cosr_sd: float, edge_reach: float,
+) -> None:
+    """The stamping of `stamp_tracks_true`, each segment's metric and box from `_capsule_boxes`."""
     rows, cols = wetness.shape
     tw = width / cols
     th = height / rows
@@ -135,10 +149,9 @@ def stamp_tracks_true(
             for k in range(counts[i]):
                 x0, y0 = segments[i, k, 0], segments[i, k, 1]
                 x1, y1, half = segments[i, k, 2], segments[i, k, 3], segments[i, k, 4]
-                jxx, jxy, jyy, _, _ = sample_metric(field, 0.5 * (x0 + x1) / width, 0.5 * (y0 + y1) / height)
-                texel = 0.5 * (tw * abs(jxx) + th * abs(jyy))
-                reach = half * (1.0 + edge_reach * EDGE_Z_MAX) + 0.5 * texel
-                r0, r1, c0, c1 = _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, reach, height, tw, th, rows, cols)
+                j = first[i] + k
+                jxx, jxy, jyy, texel = boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3]
+                r0, r1, c0, c1 = int(boxes[j, 4]), int(boxes[j, 5]), int(boxes[j, 6]), int(boxes[j, 7])
                 sx = x1 - x0
                 sy = y1 - y0
                 for r in range(r0, r1 + 1):
