@@ -7,7 +7,8 @@ fastest of TIMING_ROUNDS, every row timed in turn each round; the render passes,
 already in the scene); the seconds each sampler needs to reach `independent`'s noise at 64 spp,
 and its RMSE at the time `independent` takes for 64 spp (RMSE ~ 1/sqrt(t) between the measured
 points); then the same after OIDN denoising (guides and denoiser timed too). The reference's own
-noise is measured (two halves) and taken out of each RMSE. All ratios are against `independent` measured in this run.
+noise is measured (two halves) and taken out of each RMSE. All ratios are against `independent`
+measured in this run.
 
 Then the adaptive rows (docs/rendering.md, samples where the noise is): `multijitter` at fixed
 spp (today's frame), with render.split, and with render.noise_threshold at each of THRESHOLDS

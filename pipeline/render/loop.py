@@ -117,9 +117,9 @@ def collect_between_frames():
 
     The collector runs on whichever thread allocates when a threshold is crossed. Inside a render
     loop that can be the frame I/O thread while drjit runs a frame's kernels with the GIL
-    released, and a cycle holding an old Mitsuba scene freed there tears down shared JIT state
-    under the running render (a segmentation fault). Counted, so overlapping
-    loops in one process restore the collector only when the last one ends."""
+    released, and a cycle holding an old Mitsuba scene freed there can tear down shared JIT state
+    under the running render. Counted, so overlapping loops in one process restore the collector
+    only when the last one ends."""
     with _collector_lock:
         if _collector_holds[0] == 0:
             _collector_holds[1] = gc.isenabled()
