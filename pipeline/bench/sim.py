@@ -83,12 +83,10 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     """The paper's model on the wall as a plane and as a mesh of 4096 triangles, same drops and
     substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path).
 
-    `bench_mesh((10_000, 100_000), 3.0)`, two runs each of the commit before J^-1 by independent
-    reciprocals and of it, interleaved, on 2 shared cores (2026-12-21, load 1.2-1.4): mesh/plane
-    1.68x and 1.27x at 1e4 drops, 1.28x and 1.50x at 1e5 before, 1.38x and 2.06x, 1.39x and 1.21x
-    after; slanted/plane 2.34x and 1.71x at 1e4, 1.86x and 1.99x at 1e5 before, 1.94x and 3.35x,
-    1.97x and 2.25x after: within the noise. The target is at most 1.5x; what the slanted mesh
-    pays more is mostly memory (docs/benchmarks.md)."""
+    The three cases are measured interleaved (`measure`). `bench_mesh((10_000, 100_000), 3.0)`, two
+    runs (2026-12-21, load 1.1-1.3): mesh/plane 1.38x and 1.46x at 1e4 drops, 1.36x twice at 1e5;
+    slanted/plane 1.97x and 1.93x, 1.87x and 2.01x. The target is at most 1.5x; what the slanted
+    mesh pays more is its second lookup per substep and the true-width trail (docs/benchmarks.md)."""
     rows = []
     print(f"{'droplets':>9} {'plane (substeps/s)':>19} {'mesh':>12} {'mesh/plane cost':>16} "
           f"{'slanted uv':>11} {'slanted/plane':>14}")
@@ -97,12 +95,9 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
         slanted = write_wall_mesh(Path(folder) / "slanted.obj", shear=0.1)
         for count in counts:
             shot = bench_shot(count)
-            plane = measure(Simulation(shot, build_surface(shot.surface)), lambda s: s.step_frame(), budget_s)
-            rates = []
-            for path in (mesh, slanted):
-                on_mesh = mesh_shot(shot, path)
-                rates.append(measure(Simulation(on_mesh, build_surface(on_mesh.surface)), lambda s: s.step_frame(),
-                                     budget_s))
+            shots = [shot, mesh_shot(shot, mesh), mesh_shot(shot, slanted)]
+            plane, *rates = measure([(Simulation(s, build_surface(s.surface)), lambda s: s.step_frame())
+                                     for s in shots], budget_s)
             rows.append({"droplets": count, "plane": plane, "mesh": rates[0], "cost": plane / rates[0],
                          "slanted": rates[1], "slanted_cost": plane / rates[1]})
             print(f"{count:>9} {plane:>19.3g} {rates[0]:>12.3g} {plane / rates[0]:>15.2f}x "
@@ -113,17 +108,21 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     return rows
 
 
-def measure(sim: Simulation, step: Callable[[Simulation], int], budget_s: float) -> float:
-    """Droplet-substeps per second of `step`, frame after frame for about `budget_s`: the median
-    of the per-frame rates, so a burst of load from elsewhere on the machine does not skew it."""
-    step(sim)  # warm-up: JIT compilation and first-touch allocations are not throughput
-    rates = []
+def measure(cases: list[tuple[Simulation, Callable[[Simulation], int]]], budget_s: float) -> list[float]:
+    """Droplet-substeps per second of each (sim, step) case, frame after frame for about `budget_s`
+    each: one frame of every case in turn, so all meet the same load from elsewhere on the machine
+    and their ratios hold; each case's rate is the median of its per-frame rates, so a burst of
+    load does not skew it."""
+    for sim, step in cases:
+        step(sim)  # warm-up: JIT compilation and first-touch allocations are not throughput
+    rates: list[list[float]] = [[] for _ in cases]
     start = time.perf_counter()
-    while time.perf_counter() - start < budget_s and sim.frame < 200:
-        t0 = time.perf_counter()
-        work = step(sim)
-        rates.append(work / (time.perf_counter() - t0))
-    return float(np.median(rates))
+    while time.perf_counter() - start < budget_s * len(cases) and all(sim.frame < 200 for sim, _ in cases):
+        for (sim, step), case_rates in zip(cases, rates):
+            t0 = time.perf_counter()
+            work = step(sim)
+            case_rates.append(work / (time.perf_counter() - t0))
+    return [float(np.median(r)) for r in rates]
 
 
 def peak_rss_mib() -> float:
@@ -137,8 +136,8 @@ def bench_sim(counts: tuple[int, ...] = BENCH_COUNTS, budget_s: float = 2.0) -> 
     print(f"{'droplets':>9} {'fast (substeps/s)':>18} {'baseline numpy+point':>21} {'ratio':>6} {'peak RSS':>9}")
     for count in counts:
         shot = bench_shot(count)
-        fast = measure(Simulation(shot, surface), lambda s: s.step_frame(), budget_s)
-        base = measure(Simulation(shot, surface), baseline_frame, budget_s)
+        fast, base = measure([(Simulation(shot, surface), lambda s: s.step_frame()),
+                              (Simulation(shot, surface), baseline_frame)], budget_s)
         row = {"droplets": count, "fast": fast, "baseline": base, "ratio": fast / base, "rss": peak_rss_mib()}
         rows.append(row)
         print(f"{count:>9} {fast:>18.3g} {base:>21.3g} {fast / base:>5.1f}x {row['rss']:>6.0f} MiB")
@@ -156,8 +155,8 @@ def bench_sim(counts: tuple[int, ...] = BENCH_COUNTS, budget_s: float = 2.0) -> 
             "physics", model="physical", material="glass", pearls=False, wetting=True, pinning=False
         ).with_overrides("droplets", radius=(0.0007, 0.0013))
         plain = shot.with_overrides("physics", merging=False)
-        none = measure(PhysicalSimulation(plain, surface), lambda s: s.step_frame(), budget_s)
-        merged = measure(PhysicalSimulation(shot, surface), lambda s: s.step_frame(), budget_s)
+        none, merged = measure([(PhysicalSimulation(plain, surface), lambda s: s.step_frame()),
+                                (PhysicalSimulation(shot, surface), lambda s: s.step_frame())], budget_s)
         rows.append({"droplets": count, "physical": none, "merging": merged})
         print(f"{count:>9} {none:>24.3g} {merged:>12.3g} {none / merged:>12.2f}x slower")
     print("merging: a spatial hash after every substep (pipeline/sim/merging.py)")

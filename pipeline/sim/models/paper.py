@@ -139,6 +139,7 @@ def advance_frame(
         # i_xx, i_xy, i_yy): looked up once where a step ends, with the curvature its release test reads,
         # and kept for the next step, which starts there.
         start = np.empty((6, hi - lo)) if curved else np.empty((6, 0))
+        velocity = np.empty((2, hi - lo)) if metric else np.empty((2, 0))  # a substep's, before its move
         for i in range(lo, hi):
             segment_count[i] = 0
             if curved:
@@ -154,15 +155,27 @@ def advance_frame(
                     x[i], y[i], vx[i], vy[i], mass[i], normals, width, height, gxi, gyi, gzi,
                     affinity, max_speed, bump_epsilon, bumpy_factor, dt,
                 )
-                if metric:  # the step is true metres in the frame: J^-1 in the chart, the velocity carried along
-                    px, py, c, s = chart_move_from(field, x[i], y[i], ux * dt, uy * dt, width, height,
-                                                   start[3, i - lo], start[4, i - lo], start[5, i - lo])
-                    ux, uy = ux * c + uy * s, uy * c - ux * s
+                if metric:  # moved in the chart by the loop below
+                    velocity[0, i - lo], velocity[1, i - lo] = ux, uy
+                    continue
                 live = alive[i]
                 x[i] = px if live else x[i]
                 y[i] = py if live else y[i]
                 vx[i] = ux if live else vx[i]
                 vy[i] = uy if live else vy[i]
+            if metric:
+                # The step is true metres in the frame: J^-1 in the chart, the velocity carried along.
+                # A loop of its own: short, so the CPU overlaps one drop's metric lookup with the next's.
+                for i in range(lo, hi):
+                    ux, uy = velocity[0, i - lo], velocity[1, i - lo]
+                    px, py, c, s = chart_move_from(field, x[i], y[i], ux * dt, uy * dt, width, height,
+                                                   start[3, i - lo], start[4, i - lo], start[5, i - lo])
+                    ux, uy = ux * c + uy * s, uy * c - ux * s
+                    live = alive[i]
+                    x[i] = px if live else x[i]
+                    y[i] = py if live else y[i]
+                    vx[i] = ux if live else vx[i]
+                    vy[i] = uy if live else vy[i]
             for i in range(lo, hi):
                 if not alive[i]:
                     continue
