@@ -106,8 +106,17 @@ def _quiet_stderr():
         os.close(saved)
 
 
-_collector_lock = threading.Lock()
-_collector_holds = [0, False]  # render loops running, and whether the collector was on before the first
+class _CollectorHold:
+    """How many render loops in this process hold the cyclic collector off, and whether it was on
+    before the first of them."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.loops = 0
+        self.was_enabled = False
+
+
+_collector_hold = _CollectorHold()
 
 
 @contextlib.contextmanager
@@ -120,17 +129,18 @@ def collect_between_frames():
     released, and a cycle holding an old Mitsuba scene freed there can tear down shared JIT state
     under the running render. Counted, so overlapping loops in one process restore the collector
     only when the last one ends."""
-    with _collector_lock:
-        if _collector_holds[0] == 0:
-            _collector_holds[1] = gc.isenabled()
+    hold = _collector_hold
+    with hold.lock:
+        if hold.loops == 0:
+            hold.was_enabled = gc.isenabled()
             gc.disable()
-        _collector_holds[0] += 1
+        hold.loops += 1
     try:
         yield
     finally:
-        with _collector_lock:
-            _collector_holds[0] -= 1
-            if _collector_holds[0] == 0 and _collector_holds[1]:
+        with hold.lock:
+            hold.loops -= 1
+            if hold.loops == 0 and hold.was_enabled:
                 gc.enable()
 
 
