@@ -195,44 +195,6 @@ def line_samples(a: float, length: float) -> int:
     return min(MAX_SAMPLES, max(MIN_SAMPLES, k))
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
-def contact_line_force(
-    cos_a: np.ndarray, cos_r: np.ndarray, px: float, py: float, a: float, ex: float, ey: float,
-    width: float, height: float, samples: int,
-) -> tuple[float, float]:
-    """(H, S): the contact line's Furmidge integral for a drop at (px, py) metres, contact radius a,
-    about to move (or moving) along the unit vector (ex, ey).
-
-    `samples` points at angles (j + 1/2) 2 pi / samples from e round the circle; front points
-    (c = n . e > 0) read theta_a, rear points theta_r. With the front weights' sum C:
-        H = -(sum_j cos(theta_j) c_j) / C     (the effective cos theta_r - cos theta_a, retention)
-        S = (sum_j cos(theta_j) s_j) / C      (s_j = n . e_perp, e_perp = e turned +90 deg)
-    Retention = k gamma w H against e, sideways force = k gamma w S along e_perp (towards the more
-    wettable side, larger cos theta): for uniform angles H = cos theta_r - cos theta_a and S = 0, the
-    closed form of 4.3."""
-    px_e = -ey
-    py_e = ex
-    num_h = 0.0
-    num_s = 0.0
-    front = 0.0
-    for j in range(samples):
-        phi = (j + 0.5) * 2.0 * math.pi / samples
-        c = math.cos(phi)
-        s = math.sin(phi)
-        nx = c * ex + s * px_e
-        ny = c * ey + s * py_e
-        u = (px + a * nx) / width
-        v = (py + a * ny) / height
-        if c > 0.0:
-            ct = sample_scalar(cos_a, u, v)
-            front += c
-        else:
-            ct = sample_scalar(cos_r, u, v)
-        num_h += ct * c
-        num_s += ct * s
-    return -num_h / front, num_s / front
-
-
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def true_to_chart(dx: float, dy: float, jxx: float, jxy: float, jyy: float) -> tuple[float, float]:
     """J^-1 (dx, dy): a true offset in the local orthonormal frame as chart metres (model.md 1)."""
@@ -240,7 +202,7 @@ def true_to_chart(dx: float, dy: float, jxx: float, jxy: float, jyy: float) -> t
     return (dx - jxy * cy) / jxx, cy
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def contact_line_force_metric(
     cos_a: np.ndarray, cos_r: np.ndarray, px: float, py: float, a: float, ex: float, ey: float,
     width: float, height: float, samples: int, jxx: float, jxy: float, jyy: float, wrap_u: bool,
@@ -274,6 +236,26 @@ def contact_line_force_metric(
         num_h += ct * c
         num_s += ct * s
     return -num_h / front, num_s / front
+
+
+@numba.njit(cache=True, error_model="numpy", fastmath=FASTMATH)
+def contact_line_force(
+    cos_a: np.ndarray, cos_r: np.ndarray, px: float, py: float, a: float, ex: float, ey: float,
+    width: float, height: float, samples: int,
+) -> tuple[float, float]:
+    """(H, S): the contact line's Furmidge integral for a drop at (px, py) metres, contact radius a,
+    about to move (or moving) along the unit vector (ex, ey).
+
+    `samples` points at angles (j + 1/2) 2 pi / samples from e round the circle; front points
+    (c = n . e > 0) read theta_a, rear points theta_r. With the front weights' sum C:
+        H = -(sum_j cos(theta_j) c_j) / C     (the effective cos theta_r - cos theta_a, retention)
+        S = (sum_j cos(theta_j) s_j) / C      (s_j = n . e_perp, e_perp = e turned +90 deg)
+    Retention = k gamma w H against e, sideways force = k gamma w S along e_perp (towards the more
+    wettable side, larger cos theta): for uniform angles H = cos theta_r - cos theta_a and S = 0, the
+    closed form of 4.3."""
+    # The identity metric: inlined, its divisions by 1 fold away, the same bits as before.
+    return contact_line_force_metric(cos_a, cos_r, px, py, a, ex, ey, width, height, samples, 1.0, 0.0, 1.0,
+                                     False, False)
 
 
 def line_average(field: np.ndarray, size: tuple[float, float], x: np.ndarray, y: np.ndarray, a: float,
