@@ -84,9 +84,10 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path).
 
     The three cases are measured interleaved (`measure`). `bench_mesh((10_000, 100_000), 3.0)`, two
-    runs (2026-12-21, load 1.1-1.3): mesh/plane 1.38x and 1.46x at 1e4 drops, 1.36x twice at 1e5;
-    slanted/plane 1.97x and 1.93x, 1.87x and 2.01x. The target is at most 1.5x; what the slanted
-    mesh pays more is its second lookup per substep and the true-width trail (docs/benchmarks.md)."""
+    runs (2026-12-21, load 1.1-1.3): mesh/plane 1.43x and 1.40x at 1e4 drops, 1.28x and 1.36x at
+    1e5; slanted/plane 1.92x and 1.94x, 1.79x and 1.84x. The target is at most 1.5x. The mesh's
+    extra lookups per substep cost what they do because its chart field (18 MB) does not fit the
+    caches; the slanted mesh also stamps its trail at true width (docs/benchmarks.md)."""
     rows = []
     print(f"{'droplets':>9} {'plane (substeps/s)':>19} {'mesh':>12} {'mesh/plane cost':>16} "
           f"{'slanted uv':>11} {'slanted/plane':>14}")
