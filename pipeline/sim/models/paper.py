@@ -100,6 +100,18 @@ def look_ahead(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float,
     return g_n, kxx, kxy, kyy
 
 
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def write_back(x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, alive: np.ndarray, i: int,
+               px: float, py: float, ux: float, uy: float) -> None:
+    """Drop i's new position and velocity, kept only while it is live (selects, not a branch: a
+    retired drop is stepped too, so the physics loops have no early exits)."""
+    live = alive[i]
+    x[i] = px if live else x[i]
+    y[i] = py if live else y[i]
+    vx[i] = ux if live else vx[i]
+    vy[i] = uy if live else vy[i]
+
+
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def advance_frame(
     x: np.ndarray, y: np.ndarray, vx: np.ndarray, vy: np.ndarray, radius: np.ndarray,
@@ -158,11 +170,7 @@ def advance_frame(
                 if metric:  # moved in the chart by the loop below
                     velocity[0, i - lo], velocity[1, i - lo] = ux, uy
                     continue
-                live = alive[i]
-                x[i] = px if live else x[i]
-                y[i] = py if live else y[i]
-                vx[i] = ux if live else vx[i]
-                vy[i] = uy if live else vy[i]
+                write_back(x, y, vx, vy, alive, i, px, py, ux, uy)
             if metric:
                 # The step is true metres in the frame: J^-1 in the chart, the velocity carried along.
                 # A loop of its own: short, so the CPU overlaps one drop's metric lookup with the next's.
@@ -170,12 +178,7 @@ def advance_frame(
                     ux, uy = velocity[0, i - lo], velocity[1, i - lo]
                     px, py, c, s = chart_move_from(field, x[i], y[i], ux * dt, uy * dt, width, height,
                                                    start[3, i - lo], start[4, i - lo], start[5, i - lo])
-                    ux, uy = ux * c + uy * s, uy * c - ux * s
-                    live = alive[i]
-                    x[i] = px if live else x[i]
-                    y[i] = py if live else y[i]
-                    vx[i] = ux if live else vx[i]
-                    vy[i] = uy if live else vy[i]
+                    write_back(x, y, vx, vy, alive, i, px, py, ux * c + uy * s, uy * c - ux * s)
             for i in range(lo, hi):
                 if not alive[i]:
                     continue
