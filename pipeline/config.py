@@ -52,11 +52,12 @@ SamplerName = Literal["independent", "stratified", "multijitter", "orthogonal", 
 # fate, drops that let go (detachment; on a plane up to 90 degrees every other column is unchanged).
 SIMULATION_VERSION = 3
 # Bumped whenever the simulation's numerics change on the charts it is hashed for (a chart that is
-# not developable, a mesh whose v wraps) and nowhere else, so the plane's and the cylinder's keys
-# stay. 1: the pinning field drawn over the surface's points, the contact line and the footprint
-# read in true metres; v wrapping on a mesh. 2: a step's J^-1 from two independent reciprocals (its
-# rounding, not its value: the same inverse of the same bilinear metric).
-CURVED_CHART_VERSION = 2
+# not developable, a mesh) and nowhere else, so the plane's and the cylinder's keys stay. 1: the
+# pinning field drawn over the surface's points, the contact line and the footprint read in true
+# metres; v wrapping on a mesh. 2: a step's J^-1 from two independent reciprocals (its rounding, not
+# its value: the same inverse of the same bilinear metric). 3: a mesh's chart field sized to its
+# faces, where it ends read from an outline of its own.
+CURVED_CHART_VERSION = 3
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
 # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights; 4: the wet
 # material mixed by W per lookup (wetmix), drop meshes cut to the frame's drops, the wet pane (wetglass).
@@ -696,7 +697,7 @@ class Shot(_Section):
             data["pane"] = True
         data["version"] = SIMULATION_VERSION
         kind = surface_kind(self.surface)
-        if not kind.developable or kind.wraps_v:  # hashed only there, so every other shot keeps its key
+        if not kind.developable or kind.name == "mesh":  # hashed only there, so every other shot keeps its key
             data["curved_chart_version"] = CURVED_CHART_VERSION
         tex = self.texture_path()
         if tex is not None:

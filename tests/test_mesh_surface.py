@@ -474,10 +474,24 @@ def test_droplets_check_refuses_a_bad_mesh_in_one_line_and_exits_2(tmp_path):
     assert proc.stderr.strip().splitlines() == [f"droplets: error: {shot}: surface.mesh: {reason}"], proc.stderr
 
 
-def test_the_kernels_read_the_on_surface_channel_where_the_field_has_it():
-    from pipeline.sim.sampling import FIELD_ON
+def test_the_edge_of_a_mesh_is_drawn_by_its_outline_finer_than_its_field(tmp_path):
+    """The chart field is sized to the faces (what its lookups cost is its size); where the surface
+    ends is the outline's, at OUTLINE_TEXELS on the longer side however coarse the field."""
+    from pipeline.sim.sampling import chart_off
+    from pipeline.sim.simulation import chart_outline
+    from pipeline.surfaces.mesh import OUTLINE_TEXELS, TEXELS_PER_FACE
 
-    assert FIELD_CHANNELS[FIELD_ON] == "on"
+    mesh = cylinder_patch(24, 4)  # faces 3.9 mm round by 50 mm along: the field's texel a third of 3.9 mm
+    keep = mesh.visual.uv[mesh.faces].max(axis=1)[:, 0] <= 0.4
+    shot = parse_shot(shot_data("mesh", str(write(with_faces(mesh, mesh.faces[keep]), tmp_path, "front.obj"))))
+    kind = surface_kind(shot.surface)
+    width, height = kind.size
+    assert height / kind.field_shape[0] == pytest.approx(width / 24 / TEXELS_PER_FACE, rel=0.01)
+    outline = chart_outline(shot)
+    assert outline.shape == kind.outline_shape and max(outline.shape) == OUTLINE_TEXELS
+    assert outline.shape[1] > 3 * kind.field_shape[1]
+    edge, texel = 9 / 24, 1.0 / outline.shape[1]  # the last face kept; within one field texel of it:
+    assert [chart_off(outline, u, 0.5) for u in (edge - 1.5 * texel, edge + 1.5 * texel)] == [False, True]
 
 
 def test_an_isometric_chart_takes_the_flat_path_and_a_slanted_one_the_metric(tmp_path):

@@ -216,18 +216,14 @@ def _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, k) -> float:
     return w00 * field[r0, c0, k] + w01 * field[r0, c1, k] + w10 * field[r1, c0, k] + w11 * field[r1, c1, k]
 
 
-# The chart field's `on` channel: its index in simulation.FIELD_CHANNELS (tests/test_mesh_surface.py checks it).
-FIELD_ON = 15
-
-
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def chart_off(field: np.ndarray, u: float, v: float) -> bool:
-    """Whether (u, v) is off the surface: its nearest texel of the chart field (periodic in u,
-    clamped in v, as `sample_chart`) lies outside every face of the chart."""
-    rows = field.shape[0]
-    cols = field.shape[1]
+def chart_off(outline: np.ndarray, u: float, v: float) -> bool:
+    """Whether (u, v) is off the surface: its nearest texel of the outline (`simulation.chart_outline`;
+    periodic in u, clamped in v, as `sample_chart`) lies outside every face of the chart."""
+    rows = outline.shape[0]
+    cols = outline.shape[1]
     c = int(math.floor(u * cols))
     if c < 0 or c >= cols:  # past the seam: the integer division only there
         c %= cols
     r = min(max(int(math.floor((1.0 - v) * rows)), 0), rows - 1)
-    return field[r, c, FIELD_ON] < 0.5
+    return outline[r, c] == 0

@@ -59,8 +59,8 @@ FATE_WIPED = 5  # taken up by an obstacle: a wiper's blade (model.md 4.17)
 # its own (`sample_air`: gusts scale the wind, not the car's speed); the metric and the frame's turn
 # per chart metre (`SurfaceKind.metric`, `connection`) are `sampling.sample_metric`'s, read off a
 # non-developable kind only.
-# `on` is 1 where the texel centre lies on the surface, 0 off it (a mesh's uv outside every face):
-# a drop whose nearest texel is off has run off the edge (`sampling.chart_off`).
+# `on` is 1 where the texel centre lies on the surface, 0 off it (a mesh's uv outside every face);
+# where a drop runs off the edge is read from the finer `chart_outline`.
 FIELD_CHANNELS = ("g_x", "g_y", "g_n", "wind_x", "wind_y", "k_xx", "k_xy", "k_yy", "air_x", "air_y",
                   "j_xx", "j_xy", "j_yy", "turn_x", "turn_y", "on")
 
@@ -90,6 +90,22 @@ def chart_field(shot: Shot, wind: tuple[float, float, float] = (0.0, 0.0, 0.0),
          kind.on_surface(uv)[:, None].astype(np.float64)], axis=-1
     )
     return np.ascontiguousarray(field.reshape(rows, cols, len(FIELD_CHANNELS)))
+
+
+def chart_outline(shot: Shot) -> np.ndarray:
+    """(rows, cols) uint8 at the kind's `outline_shape`, the maps' texel convention: 1 where the
+    texel centre lies on the surface, 0 off it (a mesh's uv outside every face). A drop whose nearest
+    texel is off has run off the edge (`sampling.chart_off`). Apart from the chart field so that the
+    edge is drawn finely while the field is as coarse as what it samples allows."""
+    kind = surface_kind(shot.surface)
+    rows, cols = kind.outline_shape
+    if (rows, cols) == (1, 1):
+        return np.ones((1, 1), dtype=np.uint8)
+    u = (np.arange(cols) + 0.5) / cols
+    v = 1.0 - (np.arange(rows) + 0.5) / rows
+    uu, vv = np.meshgrid(u, v)
+    on = kind.on_surface(np.stack([uu.ravel(), vv.ravel()], axis=-1))
+    return np.ascontiguousarray(on.reshape(rows, cols).astype(np.uint8))
 
 
 def merge_across_seam(state, width: float, theta: float, density: float, field: np.ndarray | None = None,
@@ -230,6 +246,7 @@ class ModelSimulation:
         self.width, self.height = shot.surface.size
         self.wetness = np.zeros(trail_shape(shot.surface.size, shot.trail.resolution), dtype=np.float32)
         self._normals = np.ascontiguousarray(surface.normals)
+        self._outline = chart_outline(shot)
         self.retired = None
         self.obstacles = build_obstacles(shot)
         self._blades: list[dict] = [{"name": o.label, "pivot_uv": list(o.table.pivot), "period_s": o.period,

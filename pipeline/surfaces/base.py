@@ -78,6 +78,9 @@ class SurfaceKind:
     curved: ClassVar[bool] = False
     field_shape: ClassVar[tuple[int, int]] = (1, 1)
     """(rows, cols) of the chart field (local gravity, wind, curvature) a curved kind's kernels sample."""
+    outline_shape: ClassVar[tuple[int, int]] = (1, 1)
+    """(rows, cols) of the map of where the chart is surface (`simulation.chart_outline`): (1, 1) on
+    a kind whose whole chart is."""
     DEFAULTS: ClassVar[dict[str, Any]] = {}
     """The kind's own keys' defaults, filled into the resolved shot."""
     PATH_KEYS: ClassVar[tuple[str, ...]] = ()

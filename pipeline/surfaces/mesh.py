@@ -35,10 +35,16 @@ import numpy as np
 from ..texels import longer_side_shape
 from .base import SurfaceKind, fit_distance
 
-# Texels of the chart field on its longer side: the frame and curvature vary over the face
-# size (a few cm on a shipped mesh), so a 2 mm texel on a 1 m sheet keeps the bilinear field smooth;
-# it also draws the edge of the surface (off-surface texels) to within a texel.
-FIELD_TEXELS = 512
+# The chart field's texels along a typical face's shortest edge (the median over the faces, in chart
+# metres: long thin faces vary across): the frame, the metric and the curvature are linear or
+# constant over a face, so a few texels a face sample them
+# (more only costs the kernels' lookups: a field that misses the caches), between FIELD_TEXELS_MIN
+# and OUTLINE_TEXELS on the longer side.
+TEXELS_PER_FACE = 3
+FIELD_TEXELS_MIN = 64
+# Texels of the outline (where the chart is surface) on its longer side: the edge of the surface
+# drawn to within a texel, 2 mm on a 1 m sheet, however coarse the field.
+OUTLINE_TEXELS = 512
 # A texel centre within this barycentric margin of a face counts as inside it (shared edges).
 INSIDE_EPS = 1e-9
 # Two faces "overlap" where a texel centre lies this far inside both (past shared edges' rounding).
@@ -241,7 +247,7 @@ def _locate_chunk(chart_uv, faces, inverse, cells, query):
 
 
 def _check_overlap(chart: MeshChart, path: Path) -> None:
-    rows, cols = longer_side_shape(chart.size, FIELD_TEXELS)
+    rows, cols = longer_side_shape(chart.size, OUTLINE_TEXELS)
     _, _, _, holders = _locate(chart.uv, chart.faces, chart.inverse, chart.cells, texel_centres(rows, cols))
     twice = np.flatnonzero(holders > 1)
     if len(twice):
@@ -332,9 +338,18 @@ class Mesh(SurfaceKind):
                                np.einsum("ij,ij->i", px, py)]))
         return bool(off.max() < ISOMETRIC_TOLERANCE)
 
+    @cached_property
+    def field_shape(self) -> tuple[int, int]:  # type: ignore[override]
+        """TEXELS_PER_FACE texels along the median face's shortest edge (chart metres)."""
+        c = self.chart
+        corners = c.uv[c.faces] * np.asarray(self.size)
+        edge = float(np.median(np.linalg.norm(corners - np.roll(corners, 1, axis=1), axis=-1).min(axis=1)))
+        longer = max(self.size) * TEXELS_PER_FACE / max(edge, 1e-12)
+        return longer_side_shape(self.size, int(np.clip(np.ceil(longer), FIELD_TEXELS_MIN, OUTLINE_TEXELS)))
+
     @property
-    def field_shape(self) -> tuple[int, int]:
-        return longer_side_shape(self.size, FIELD_TEXELS)
+    def outline_shape(self) -> tuple[int, int]:  # type: ignore[override]
+        return longer_side_shape(self.size, OUTLINE_TEXELS)
 
     def _frame(self, uv: Any) -> tuple[Lookup, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(lookup, X, V, N, interpolated normal's length) at uv."""

@@ -119,8 +119,8 @@ def advance_frame(
     normals: np.ndarray, width: float, height: float, gx: float, gy: float, gz: float,
     affinity: float, max_speed: float, bump_epsilon: float, bumpy_factor: float, dt: float,
     substeps: int, segments: np.ndarray, segment_count: np.ndarray,
-    field: np.ndarray, curved: bool, wrap_u: bool, fate: np.ndarray, metric: bool = False, poles: bool = False,
-    wrap_v: bool = False,
+    field: np.ndarray, outline: np.ndarray, curved: bool, wrap_u: bool, fate: np.ndarray, metric: bool = False,
+    poles: bool = False, wrap_v: bool = False,
 ) -> None:
     """Advance every live droplet by `substeps` substeps, in place.
 
@@ -198,7 +198,7 @@ def advance_frame(
                 detached = False
                 if curved and not off:
                     g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, width, height, metric)
-                    off = chart_off(field, px / width, py / height)  # off a mesh's faces
+                    off = chart_off(outline, px / width, py / height)  # off a mesh's faces
                     ux, uy = vx[i], vy[i]
                     pull = mass[i] * (kxx * ux * ux + 2.0 * kxy * ux * uy + kyy * uy * uy + g_n)
                     detached = not off and pull > affinity
@@ -334,7 +334,7 @@ class Simulation(ModelSimulation):
                 s.x, s.y, s.vx, s.vy, s.radius, s.mass, s.alive, s.stamp_x, s.stamp_y, self._normals,
                 dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
                 dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps // calls, segments,
-                counts, self._field, self.kind.curved, self.kind.wraps_u, s.fate, not self.kind.developable,
+                counts, self._field, self._outline, self.kind.curved, self.kind.wraps_u, s.fate, not self.kind.developable,
                 self.kind.poles, self.kind.wraps_v,
             )
             if self.obstacles:

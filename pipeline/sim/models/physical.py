@@ -280,7 +280,7 @@ def _advance(px, py, ux, uy, m, a, dt, normals, p, wind2, wind_x, wind_y, extra_
 def physical_step(
     x, y, vx, vy, mass, radius, alive, hx, hy, elongation, pearl_run, stamp_x, stamp_y,
     segments, segment_count, pearls, pearl_count, film, normals, wetness, affinity, cos_a, cos_r, p, t,
-    field, fate,
+    field, outline, fate,
 ) -> None:
     """One substep of every live drop, in place (see the module header for the equations).
 
@@ -473,7 +473,7 @@ def physical_step(
                 stamp_x[i] = qx
                 stamp_y[i] = qy
         off = (p.wrap_v == 0.0 and (qy < 0.0 or qy > height)) or (p.wrap_u == 0.0 and (qx < 0.0 or qx > width))
-        off = off or (p.curved > 0.0 and chart_off(field, qx / width, qy / height))  # off a mesh's faces
+        off = off or (p.curved > 0.0 and chart_off(outline, qx / width, qy / height))  # off a mesh's faces
         spent = a < p.a_min
         if spent:  # spread into its film
             film[i] += m
@@ -757,7 +757,7 @@ class PhysicalSimulation(ModelSimulation):
                 s.x, s.y, s.vx, s.vy, s.mass, s.radius, s.alive, s.hx, s.hy, s.elongation,
                 s.pearl_run, s.stamp_x, s.stamp_y, segments, segment_count, pearls, pearl_count, film,
                 self._normals, self.wetted, self.affinity, self._cos_a, self._cos_r, p, self.time + k * shot.dt,
-                self._field, s.fate,
+                self._field, self._outline, s.fate,
             )
             if shot.physics.merging:
                 self._merge(s)
