@@ -18,18 +18,30 @@ from .trail import FASTMATH, STRIPE
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, reach, height, tw, th, rows, cols):
+def _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, reach, height, tw, th, rows, cols, ahead):
     """The texel box (r0, r1, c0, c1) of every chart point within true distance `reach` of the
-    segment by the metric J: the ellipse |J d| <= reach spans reach |row of J^-1| along each axis."""
+    segment by the metric J: the ellipse |J d| <= reach spans reach |row of J^-1| along each axis.
+    With `ahead`, of the half capsule ahead of the start only (the start's disc is the end of the
+    drop's last segment, stamped already, as `trail.stamp_capsules` has it): up to a third smaller."""
     # (floored at 1e-3: a degenerate texel of a chart stamps a bounded box, not the whole map)
     ax = max(abs(jxx), 1e-3)
     ay = max(abs(jyy), 1e-3)
     ex = reach * math.sqrt(1.0 + (jxy / ay) ** 2) / ax
     ey = reach / ay
-    r0 = max(0, int(math.floor((height - (max(y0, y1) + ey)) / th)))
-    r1 = min(rows - 1, int(math.floor((height - (min(y0, y1) - ey)) / th)))
-    c0 = max(0, int(math.floor((min(x0, x1) - ex) / tw)))
-    c1 = min(cols - 1, int(math.floor((max(x0, x1) + ex) / tw)))
+    side_x, side_y = ex, ey  # the start's: its whole ellipse
+    tx = jxx * (x1 - x0) + jxy * (y1 - y0)  # the segment in true metres
+    ty = jyy * (y1 - y0)
+    length = math.sqrt(tx * tx + ty * ty)
+    if ahead and length > 0.0:
+        # The start's side: reach along the true normal (-ty, tx) / length, taken back into the chart by J^-1.
+        nx = -ty * reach / length
+        ny = tx * reach / length
+        side_y = abs(ny / ay)
+        side_x = min(abs((nx - jxy * ny / ay) / ax), ex)
+    r0 = max(0, int(math.floor((height - max(y0 + side_y, y1 + ey)) / th)))
+    r1 = min(rows - 1, int(math.floor((height - min(y0 - side_y, y1 - ey)) / th)))
+    c0 = max(0, int(math.floor(min(x0 - side_x, x1 - ex) / tw)))
+    c1 = min(cols - 1, int(math.floor(max(x0 + side_x, x1 + ex) / tw)))
     return r0, r1, c0, c1
 
 
@@ -58,10 +70,11 @@ BOX_FIELDS = 8
 
 @numba.njit(cache=True, parallel=True, error_model="numpy", fastmath=FASTMATH)
 def _capsule_boxes(segments: np.ndarray, counts: np.ndarray, first: np.ndarray, width: float, height: float,
-                   rows: int, cols: int, field: np.ndarray, widen: float = 1.0) -> np.ndarray:
+                   rows: int, cols: int, field: np.ndarray, widen: float = 1.0, ahead: bool = False) -> np.ndarray:
     """Per segment (drop i's k-th at row first[i] + k): the metric at its midpoint, the true texel
     there and its texel box (all a stamp of true radius column 4 x `widen` can reach, plus half a
-    true texel), once, for every band of `stamp_capsules_true` or `stamp_tracks_true` to read."""
+    true texel; with `ahead` ahead of its start only, `_segment_box`), once, for every band of
+    `stamp_capsules_true` or `stamp_tracks_true` to read."""
     tw = width / cols
     th = height / rows
     boxes = np.empty((first[-1], BOX_FIELDS))
@@ -72,7 +85,7 @@ def _capsule_boxes(segments: np.ndarray, counts: np.ndarray, first: np.ndarray, 
             jxx, jxy, jyy, _, _ = sample_metric(field, 0.5 * (x0 + x1) / width, 0.5 * (y0 + y1) / height)
             texel = 0.5 * (tw * abs(jxx) + th * abs(jyy))
             r0, r1, c0, c1 = _segment_box(jxx, jxy, jyy, x0, y0, x1, y1, a * widen + 0.5 * texel, height, tw,
-                                          th, rows, cols)
+                                          th, rows, cols, ahead)
             j = first[i] + k
             boxes[j, 0], boxes[j, 1], boxes[j, 2], boxes[j, 3] = jxx, jxy, jyy, texel
             boxes[j, 4], boxes[j, 5], boxes[j, 6], boxes[j, 7] = r0, r1, c0, c1
@@ -86,7 +99,8 @@ def stamp_capsules_true(wetness: np.ndarray, segments: np.ndarray, counts: np.nd
     segment's midpoint). field: the chart field (`simulation.chart_field`, the metric at 10-12)."""
     first = np.zeros(len(counts) + 1, dtype=np.int64)
     np.cumsum(counts, out=first[1:])
-    boxes = _capsule_boxes(segments, counts, first, width, height, wetness.shape[0], wetness.shape[1], field)
+    boxes = _capsule_boxes(segments, counts, first, width, height, wetness.shape[0], wetness.shape[1], field,
+                           ahead=True)
     _stamp_true_boxes(wetness, segments, counts, first, boxes, width, height, bands)
 
 
