@@ -116,17 +116,19 @@ def _chart_channels(field: np.ndarray, r0, r1, c0, c1, w00, w01, w10, w11) -> tu
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def sample_chart_and_metric(field: np.ndarray, u: float, v: float, metric: bool) -> tuple[float, ...]:
-    """`sample_chart`'s eight channels and, with `metric`, the metric (j_xx, j_xy, j_yy) at (u, v)
-    (zeros without: a developable kind's kernels never read it), blended with one set of corners and
-    weights: the same values as `sample_chart` and `sample_metric`, for the cost of one lookup."""
+    """`sample_chart`'s eight channels and, with `metric`, the metric (j_xx, j_xy, j_yy) and the turn
+    (turn_x, turn_y) at (u, v) (zeros without: a developable kind's kernels never read them), blended
+    with one set of corners and weights: `sample_chart`'s and `sample_metric`'s values in one lookup."""
     r0, r1, c0, c1, w00, w01, w10, w11 = _chart_weights(field, u, v)
-    jxx = jxy = jyy = 0.0
+    jxx = jxy = jyy = turn_x = turn_y = 0.0
     if metric:
         jxx = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 10)
         jxy = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 11)
         jyy = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 12)
+        turn_x = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 13)
+        turn_y = _blend(field, r0, r1, c0, c1, w00, w01, w10, w11, 14)
     g_x, g_y, g_n, w_x, w_y, kxx, kxy, kyy = _chart_channels(field, r0, r1, c0, c1, w00, w01, w10, w11)
-    return g_x, g_y, g_n, w_x, w_y, kxx, kxy, kyy, jxx, jxy, jyy
+    return g_x, g_y, g_n, w_x, w_y, kxx, kxy, kyy, jxx, jxy, jyy, turn_x, turn_y
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -169,6 +171,28 @@ def chart_move(field: np.ndarray, px: float, py: float, dx: float, dy: float, wi
     jxx, jxy, jyy, _, _ = sample_metric(field, px / width, py / height)
     ixx, ixy, iyy = metric_inverse(jxx, jxy, jyy)
     return chart_move_from(field, px, py, dx, dy, width, height, ixx, ixy, iyy)
+
+
+@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
+def chart_move_between(px: float, py: float, dx: float, dy: float, cx0: float, cy0: float, turn_x0: float,
+                       turn_y0: float, ixx1: float, ixy1: float, iyy1: float, turn_x1: float,
+                       turn_y1: float) -> tuple[float, float, float, float]:
+    """`chart_move` by the trapezoid rule instead of the midpoint, for a kernel that looks its values
+    up where a step ends anyway: (cx0, cy0) = J^-1 (dx, dy) with J and the turn (turn_x0, turn_y0) at
+    the start (px, py), and J^-1 and the turn (..1) at the end that predicts, px + cx0. The chart step
+    is the mean of J^-1 of the displacement in the start's frame and in the end's (turned by the
+    mean turn), and the frame's turn over it likewise: second order in the step, as the midpoint's,
+    with one lookup a step where that takes two. The end's values then serve the next step; it starts
+    O(step^2) from where they were read, which its own step sees only at third order."""
+    tx = 0.5 * (turn_x0 + turn_x1)
+    ty = 0.5 * (turn_y0 + turn_y1)
+    c, s = _cos_sin(tx * cx0 + ty * cy0)
+    rx = dx * c + dy * s
+    ry = dy * c - dx * s
+    cx = 0.5 * (cx0 + ixx1 * rx + ixy1 * ry)
+    cy = 0.5 * (cy0 + iyy1 * ry)
+    c, s = _cos_sin(tx * cx + ty * cy)
+    return px + cx, py + cy, c, s
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)

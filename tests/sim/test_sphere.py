@@ -178,6 +178,30 @@ def test_the_papers_model_carries_a_drop_over_a_pole_on_its_meridian():
     assert path[-1, :2] @ path[0, :2] < 0  # it came to rest on the far side of the pole
 
 
+def test_the_papers_model_keeps_a_runner_heading_north_east_on_its_great_circle_to_second_order():
+    """No gravity: the resistance slows a drop along its path, so it follows a geodesic; heading 50
+    degrees north of east from the equator, off its great circle's plane by what the step's rule
+    leaves, which falls fourfold as the substeps double (the trapezoid rule, sampling.chart_move_between).
+    A first-order step (J^-1 at the start only) is off by 4e-4 and 2e-4 R: it only halves."""
+    t = math.radians(50)
+    v0 = 0.3
+    m = float(droplet_mass(0.0015, 70))
+    off = []
+    for substeps in (5, 10):
+        shot = parse_shot({"shot": {"frames": 24, "fps": 24, "substeps": substeps},
+                           "surface": {"shape": "sphere", "radius": RADIUS, "texture": "flat", "resolution": 64},
+                           "droplets": {"count": 1, "radius": [0.0015, 0.0015]}, "trail": {"resolution": 256},
+                           "physics": {"model": "jonsson-hast", "max_speed": 10.0, "gravity": [0, 0, 0],
+                                       "affinity": 1.01 * m * v0**2 / RADIUS}}, "test")  # held: above m v^2 / R
+        tables = run(start(shot, [[0.3, 0.5]], [[v0 * math.cos(t), v0 * math.sin(t)]], cls=PaperSimulation), 24)
+        assert tables[-1]["alive"].all()
+        path = np.stack([tb["position"][0] for tb in tables])
+        assert np.degrees(np.arcsin(path[:, 2] / RADIUS)).max() > 20  # it ran well north
+        off.append(great_circle_deviation(path)[0] / RADIUS)
+    assert off[1] < 1e-5, off  # measured 2.0e-5 and 5.2e-6 R
+    assert off[0] / off[1] > 3.0, off
+
+
 def test_drops_under_a_sphere_let_go_above_the_size_their_contact_line_holds():
     """Two drops 10 degrees from the bottom: the one whose weight's pull off the surface,
     m g cos(10 deg), beats what its contact line holds, detach a, falls (fate 4); the other stays."""

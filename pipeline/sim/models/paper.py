@@ -27,7 +27,7 @@ from ...geometry import contact_radius_from_mass
 from ..sampling import (
     across_pole,
     bilinear_normal,
-    chart_move_from,
+    chart_move_between,
     chart_off,
     metric_inverse,
     sample_chart_and_metric,
@@ -90,13 +90,15 @@ CHUNK = 128
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
 def look_ahead(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, width: float, height: float,
                metric: bool) -> tuple[float, float, float, float]:
-    """At chart (x, y), where a drop's next step starts: its gravity (and with `metric` the metric's
-    inverse, `chart_move_from`'s) kept in column j of `advance_frame`'s start-of-step values, and
+    """At chart (x, y), where a drop's next step starts: its gravity (with `metric` also J^-1 and the
+    turn, `chart_move_between`'s) kept in column j of `advance_frame`'s start-of-step values, and
     what the release test reads there, (g_n, k_xx, k_xy, k_yy), all from one set of bilinear weights."""
-    g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy = sample_chart_and_metric(field, x / width, y / height, metric)
+    g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy, turn_x, turn_y = sample_chart_and_metric(
+        field, x / width, y / height, metric)
     start[0, j], start[1, j], start[2, j] = g_x, g_y, g_n
     if metric:
         start[3, j], start[4, j], start[5, j] = metric_inverse(jxx, jxy, jyy)
+        start[6, j], start[7, j] = turn_x, turn_y
     return g_n, kxx, kxy, kyy
 
 
@@ -147,10 +149,10 @@ def advance_frame(
     for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
         lo = chunk * CHUNK
         hi = min(n, lo + CHUNK)
-        # On a curved chart, each drop's gravity and metric where it is (rows g_x, g_y, g_n and J^-1's
-        # i_xx, i_xy, i_yy): looked up once where a step ends, with the curvature its release test reads,
-        # and kept for the next step, which starts there.
-        start = np.empty((6, hi - lo)) if curved else np.empty((6, 0))
+        # On a curved chart, each drop's gravity and metric where it is (rows g_x, g_y, g_n, J^-1's i_xx,
+        # i_xy, i_yy and the turn): looked up once where a step ends, with the curvature its release test
+        # reads (kept in rows 8-11 where the move looks it up), and kept for the next step, which starts there.
+        start = np.empty((12, hi - lo)) if curved else np.empty((12, 0))
         velocity = np.empty((2, hi - lo)) if metric else np.empty((2, 0))  # a substep's, before its move
         for i in range(lo, hi):
             segment_count[i] = 0
@@ -172,17 +174,27 @@ def advance_frame(
                     continue
                 write_back(x, y, vx, vy, alive, i, px, py, ux, uy)
             if metric:
-                # The step is true metres in the frame: J^-1 in the chart, the velocity carried along.
-                # A loop of its own: short, so the CPU overlaps one drop's metric lookup with the next's.
+                # The step is true metres in the frame: J^-1 in the chart, the velocity carried along, by
+                # the trapezoid rule between the start and the end the start predicts, where the next
+                # step's values are looked up. A loop of its own: short, so the CPU overlaps one drop's
+                # lookup with the next's.
                 for i in range(lo, hi):
-                    ux, uy = velocity[0, i - lo], velocity[1, i - lo]
-                    px, py, c, s = chart_move_from(field, x[i], y[i], ux * dt, uy * dt, width, height,
-                                                   start[3, i - lo], start[4, i - lo], start[5, i - lo])
+                    j = i - lo
+                    dx, dy = velocity[0, j] * dt, velocity[1, j] * dt
+                    cx0 = start[3, j] * dx + start[4, j] * dy
+                    cy0 = start[5, j] * dy
+                    turn_x0, turn_y0 = start[6, j], start[7, j]
+                    start[8, j], start[9, j], start[10, j], start[11, j] = look_ahead(
+                        start, j, field, x[i] + cx0, y[i] + cy0, width, height, metric)
+                    px, py, c, s = chart_move_between(x[i], y[i], dx, dy, cx0, cy0, turn_x0, turn_y0, start[3, j],
+                                                      start[4, j], start[5, j], start[6, j], start[7, j])
+                    ux, uy = velocity[0, j], velocity[1, j]
                     write_back(x, y, vx, vy, alive, i, px, py, ux * c + uy * s, uy * c - ux * s)
             for i in range(lo, hi):
                 if not alive[i]:
                     continue
                 px, py = x[i], y[i]
+                crossed = False
                 if poles:
                     qx, qy, crossed = across_pole(px, py, width, height)
                     if crossed:  # its trail runs to the pole; it goes on from the other side, heading away
@@ -197,7 +209,10 @@ def advance_frame(
                 off = (not wrap_v and (py < 0.0 or py > height)) or (not wrap_u and (px < 0.0 or px > width))
                 detached = False
                 if curved and not off:
-                    g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, width, height, metric)
+                    if metric and not crossed:  # the move looked them up
+                        g_n, kxx, kxy, kyy = start[8, i - lo], start[9, i - lo], start[10, i - lo], start[11, i - lo]
+                    else:
+                        g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, width, height, metric)
                     off = chart_off(outline, px / width, py / height)  # off a mesh's faces
                     ux, uy = vx[i], vy[i]
                     pull = mass[i] * (kxx * ux * ux + 2.0 * kxy * ux * uy + kyy * uy * uy + g_n)
@@ -334,7 +349,8 @@ class Simulation(ModelSimulation):
                 s.x, s.y, s.vx, s.vy, s.radius, s.mass, s.alive, s.stamp_x, s.stamp_y, self._normals,
                 dyn.width, dyn.height, *dyn.gravity_local, dyn.affinity, dyn.max_speed,
                 dyn.bump_epsilon, dyn.bumpy_speed_factor, dyn.dt, self.shot.shot.substeps // calls, segments,
-                counts, self._field, self._outline, self.kind.curved, self.kind.wraps_u, s.fate, not self.kind.developable,
+                counts, self._field, self._outline, self.kind.curved, self.kind.wraps_u, s.fate,
+                not self.kind.developable,
                 self.kind.poles, self.kind.wraps_v,
             )
             if self.obstacles:
