@@ -84,10 +84,10 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path).
 
     The three cases are measured interleaved (`measure`). `bench_mesh((10_000, 100_000), 3.0)`, two
-    runs (2026-12-21, load 1.1-1.3): mesh/plane 1.43x and 1.40x at 1e4 drops, 1.28x and 1.36x at
-    1e5; slanted/plane 1.92x and 1.94x, 1.79x and 1.84x. The target is at most 1.5x. The mesh's
-    extra lookups per substep cost what they do because its chart field (18 MB) does not fit the
-    caches; the slanted mesh also stamps its trail at true width (docs/benchmarks.md)."""
+    runs (2026-12-21, load 0.6-1.1): mesh/plane 1.30x and 1.31x at 1e4 drops, 1.30x and 1.28x at
+    1e5; slanted/plane 1.53x and 1.60x, 1.58x and 1.56x. The target is at most 1.5x. The slanted
+    mesh's metric move reads five more channels a lookup and stamps its trail at true width
+    (docs/benchmarks.md)."""
     rows = []
     print(f"{'droplets':>9} {'plane (substeps/s)':>19} {'mesh':>12} {'mesh/plane cost':>16} "
           f"{'slanted uv':>11} {'slanted/plane':>14}")
@@ -103,9 +103,9 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
                          "slanted": rates[1], "slanted_cost": plane / rates[1]})
             print(f"{count:>9} {plane:>19.3g} {rates[0]:>12.3g} {plane / rates[0]:>15.2f}x "
                   f"{rates[1]:>11.3g} {plane / rates[1]:>13.2f}x")
-    print("mesh: the chart field (local gravity, curvature, on-surface) sampled per drop and substep;")
-    print("slanted uv: also the metric (one lookup a step, at its midpoint: the start's is kept from the last")
-    print("step's end), the frame's turn (model.md 1) and the trail at its true width")
+    print("mesh: the chart field (local gravity, curvature) and the outline read per drop and substep;")
+    print("slanted uv: also the metric and the frame's turn, read in the same lookup (the step by the trapezoid")
+    print("rule between its start and the end it predicts, model.md 1), and the trail at its true width")
     return rows
 
 

@@ -170,7 +170,17 @@ def chart_move(field: np.ndarray, px: float, py: float, dx: float, dy: float, wi
     in the new one: parallel transport, so a free drop follows a geodesic; second order in the step."""
     jxx, jxy, jyy, _, _ = sample_metric(field, px / width, py / height)
     ixx, ixy, iyy = metric_inverse(jxx, jxy, jyy)
-    return chart_move_from(field, px, py, dx, dy, width, height, ixx, ixy, iyy)
+    cx = ixx * dx + ixy * dy
+    cy = iyy * dy
+    jxx, jxy, jyy, turn_x, turn_y = sample_metric(field, (px + 0.5 * cx) / width, (py + 0.5 * cy) / height)
+    ixx, ixy, iyy = metric_inverse(jxx, jxy, jyy)
+    c, s = _cos_sin(0.5 * (turn_x * cx + turn_y * cy))
+    rx = dx * c + dy * s
+    ry = dy * c - dx * s
+    cx = ixx * rx + ixy * ry
+    cy = iyy * ry
+    c, s = _cos_sin(turn_x * cx + turn_y * cy)
+    return px + cx, py + cy, c, s
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
@@ -192,25 +202,6 @@ def chart_move_between(px: float, py: float, dx: float, dy: float, cx0: float, c
     cx = 0.5 * (cx0 + ixx1 * rx + ixy1 * ry)
     cy = 0.5 * (cy0 + iyy1 * ry)
     c, s = _cos_sin(tx * cx + ty * cy)
-    return px + cx, py + cy, c, s
-
-
-@numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def chart_move_from(field: np.ndarray, px: float, py: float, dx: float, dy: float, width: float, height: float,
-                    ixx: float, ixy: float, iyy: float) -> tuple[float, float, float, float]:
-    """`chart_move` given J^-1 (`metric_inverse`) at the start (px, py), as a kernel that kept it
-    from the lookup at the end of the drop's last step has it: one metric lookup a step, not two,
-    and the start's divisions off the step's chain."""
-    cx = ixx * dx + ixy * dy
-    cy = iyy * dy
-    jxx, jxy, jyy, turn_x, turn_y = sample_metric(field, (px + 0.5 * cx) / width, (py + 0.5 * cy) / height)
-    ixx, ixy, iyy = metric_inverse(jxx, jxy, jyy)
-    c, s = _cos_sin(0.5 * (turn_x * cx + turn_y * cy))
-    rx = dx * c + dy * s
-    ry = dy * c - dx * s
-    cx = ixx * rx + ixy * ry
-    cy = iyy * ry
-    c, s = _cos_sin(turn_x * cx + turn_y * cy)
     return px + cx, py + cy, c, s
 
 

@@ -142,7 +142,7 @@ def advance_frame(
     `wrap_u` (`wrap_v`) a droplet crossing u (v) = 0 / 1 goes on from the other side. fate (n,): set on leaving.
     With `metric` (a kind that is not developable) the velocity is in m/s in the local orthonormal
     frame, the droplet moves J^-1 v dt in the chart and its velocity is carried into the new frame
-    (`sampling.chart_move`); with `poles` one crossing a pole comes out at u + 1/2, heading back.
+    (`sampling.chart_move_between`); with `poles` one crossing a pole comes out at u + 1/2, heading back.
     """
     n = x.shape[0]
     capacity = segments.shape[1]
