@@ -494,6 +494,17 @@ def test_the_edge_of_a_mesh_is_drawn_by_its_outline_finer_than_its_field(tmp_pat
     assert [chart_off(outline, u, 0.5) for u in (edge - 1.5 * texel, edge + 1.5 * texel)] == [False, True]
 
 
+def test_every_kind_with_an_edge_inside_its_chart_has_an_outline_to_draw_it():
+    """`chart_outline` is one texel of `on` for a kind that keeps the base `outline_shape`: a kind
+    whose `on_surface` can say no must give its outline a shape, or its drops would never run off."""
+    from pipeline.surfaces import KINDS
+    from pipeline.surfaces.base import SurfaceKind
+
+    edged = [name for name, kind in KINDS.items() if kind.on_surface is not SurfaceKind.on_surface]
+    assert "mesh" in edged
+    assert all("outline_shape" in vars(KINDS[name]) for name in edged), edged
+
+
 def test_an_isometric_chart_takes_the_flat_path_and_a_slanted_one_the_metric(tmp_path):
     """UVs by arc length make a developable chart (chart metres are true: the kernels' flat path);
     slanted UVs or the shipped bonnet's (true to 0.1 %, sheared up to 2 %) move by the metric."""

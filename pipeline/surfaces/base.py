@@ -136,7 +136,7 @@ class SurfaceKind:
 
     def on_surface(self, uv: Any) -> np.ndarray:
         """(n,) bool: whether uv (n, 2) lies on the surface (a mesh's chart has uv outside every
-        face: a drop there has run off its edge)."""
+        face: a drop there has run off its edge). A kind that overrides it sets `outline_shape`."""
         return np.ones(len(np.asarray(uv, dtype=np.float64).reshape(-1, 2)), dtype=bool)
 
     def curvature(self, uv: Any) -> np.ndarray:
