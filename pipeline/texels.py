@@ -20,6 +20,12 @@ def longer_side_shape(size: tuple[float, float], texels: int, minimum: int = 1) 
     return max(minimum, round(texels * height / longer)), max(minimum, round(texels * width / longer))
 
 
+def texel_centres(rows: int, cols: int) -> np.ndarray:
+    """(rows * cols, 2) uv of a map's texel centres, row-major, row 0 at v = 1 (the maps' convention)."""
+    uu, vv = np.meshgrid((np.arange(cols) + 0.5) / cols, 1.0 - (np.arange(rows) + 0.5) / rows)
+    return np.stack([uu.ravel(), vv.ravel()], axis=-1)
+
+
 def _fractional(coords: np.ndarray, count: int) -> np.ndarray:
     """Fractional texel index of texel-centre coordinates, clamped to the outermost centres."""
     return np.clip(coords * count - 0.5, 0.0, count - 1.0)

@@ -23,6 +23,7 @@ import numba
 import numpy as np
 from scipy.ndimage import gaussian_filter
 
+from ..texels import texel_centres
 from .sampling import sample_scalar
 from .trail import FASTMATH
 
@@ -143,12 +144,6 @@ def world_gaussian_field(points: np.ndarray, length: float, rng: np.random.Gener
     whatever its chart and continuous wherever the surface is (across a seam, over a pole).
     Deterministic: its draws come from `rng` (a table of normals and a key), any thread count."""
     return world_gaussian_fields(points, length, rng, 1)[0]
-
-
-def texel_centres(rows: int, cols: int) -> np.ndarray:
-    """(rows * cols, 2) uv of a map's texel centres, row-major, row 0 at v = 1 (the maps' convention)."""
-    uu, vv = np.meshgrid((np.arange(cols) + 0.5) / cols, 1.0 - (np.arange(rows) + 0.5) / rows)
-    return np.stack([uu.ravel(), vv.ravel()], axis=-1)
 
 
 def field_shape(size: tuple[float, float], length: float) -> tuple[int, int]:

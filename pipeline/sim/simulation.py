@@ -18,6 +18,7 @@ import numpy as np
 from ..config import Shot
 from ..geometry import surface_point
 from ..surfaces import surface_kind
+from ..texels import texel_centres
 from .merging import merge_overlapping, smallest_jxx
 from .obstacles import build_obstacles
 from .state import DropletState
@@ -76,10 +77,7 @@ def chart_field(shot: Shot, wind: tuple[float, float, float] = (0.0, 0.0, 0.0),
     if not kind.curved:
         return np.zeros((1, 1, len(FIELD_CHANNELS)))
     rows, cols = kind.field_shape
-    u = (np.arange(cols) + 0.5) / cols
-    v = 1.0 - (np.arange(rows) + 0.5) / rows
-    uu, vv = np.meshgrid(u, v)
-    uv = np.stack([uu.ravel(), vv.ravel()], axis=-1)
+    uv = texel_centres(rows, cols)
     x_axis, v_axis, normal = kind.axes(uv)
     g = np.asarray(shot.physics.gravity, dtype=np.float64)
     w = np.asarray(wind, dtype=np.float64)
@@ -101,10 +99,7 @@ def chart_outline(shot: Shot) -> np.ndarray:
     rows, cols = kind.outline_shape
     if (rows, cols) == (1, 1):
         return np.ones((1, 1), dtype=np.uint8)
-    u = (np.arange(cols) + 0.5) / cols
-    v = 1.0 - (np.arange(rows) + 0.5) / rows
-    uu, vv = np.meshgrid(u, v)
-    on = kind.on_surface(np.stack([uu.ravel(), vv.ravel()], axis=-1))
+    on = kind.on_surface(texel_centres(rows, cols))
     return np.ascontiguousarray(on.reshape(rows, cols).astype(np.uint8))
 
 

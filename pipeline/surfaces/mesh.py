@@ -32,14 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from ..texels import longer_side_shape
+from ..texels import longer_side_shape, texel_centres
 from .base import SurfaceKind, fit_distance
 
 # The chart field's texels along a typical face's shortest edge (the median over the faces, in chart
 # metres: long thin faces vary across): the frame, the metric and the curvature are linear or
-# constant over a face, so a few texels a face sample them
-# (more only costs the kernels' lookups: a field that misses the caches), between FIELD_TEXELS_MIN
-# and OUTLINE_TEXELS on the longer side.
+# constant over a face, so a few texels a face sample them (more only costs the kernels' lookups: a
+# field that misses the caches), between FIELD_TEXELS_MIN and OUTLINE_TEXELS on the longer side.
 TEXELS_PER_FACE = 3
 FIELD_TEXELS_MIN = 64
 # Texels of the outline (where the chart is surface) on its longer side: the edge of the surface
@@ -253,14 +252,6 @@ def _check_overlap(chart: MeshChart, path: Path) -> None:
     if len(twice):
         u, v = texel_centres(rows, cols)[twice[0]]
         raise _fail(path, f"has overlapping UVs: two faces cover the same uv (at u = {u:.3f}, v = {v:.3f})")
-
-
-def texel_centres(rows: int, cols: int) -> np.ndarray:
-    """(rows * cols, 2) uv of a map's texel centres, row 0 at v = 1 (the maps' convention)."""
-    u = (np.arange(cols) + 0.5) / cols
-    v = 1.0 - (np.arange(rows) + 0.5) / rows
-    uu, vv = np.meshgrid(u, v)
-    return np.stack([uu.ravel(), vv.ravel()], axis=-1)
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ import numpy as np
 
 from ...geometry import AIR_DENSITY, WATER_DENSITY, cap_volume, contact_radius_from_mass, droplet_mass
 from ...io.simframes import Column
-from ...texels import resample_bilinear
+from ...texels import resample_bilinear, texel_centres
 from .. import fields
 from ..airflow import car_velocity, critical_drag_coefficient, plane_rain_gain, rain_velocity
 from ..fields import dry_in_place, footprint_bumpiness, footprint_bumpiness_metric, rain_arrivals
@@ -40,7 +40,6 @@ from ..pinning import (
     contact_line_force,
     contact_line_force_metric,
     pinning_field,
-    texel_centres,
     true_to_chart,
 )
 from ..sampling import (
