@@ -51,19 +51,21 @@ SamplerName = Literal["independent", "stratified", "multijitter", "orthogonal", 
 # 2: the numba kernels in IEEE arithmetic (no fused multiply-adds); 3: the frame table's normal and
 # fate, drops that let go (detachment; on a plane up to 90 degrees every other column is unchanged).
 SIMULATION_VERSION = 3
-# Bumped whenever the simulation's numerics change on the charts it is hashed for (a chart that is
-# not developable, a mesh) and nowhere else, so the plane's and the cylinder's keys stay. 1: the
-# pinning field drawn over the surface's points, the contact line and the footprint read in true
-# metres; v wrapping on a mesh. 2: a step's J^-1 from two independent reciprocals (its rounding, not
+# Bumped whenever the simulation's numerics change on the charts it is hashed for (every curved
+# chart; before 4 only those not developable and meshes) and nowhere else, so the plane's keys stay.
+# 1: the pinning field drawn over the surface's points, the contact line and the footprint read in
+# true metres; v wrapping on a mesh. 2: a step's J^-1 from two independent reciprocals (its rounding, not
 # its value: the same inverse of the same bilinear metric). 3: a mesh's chart field sized to its
-# faces, where it ends read from an outline of its own.
-CURVED_CHART_VERSION = 3
+# faces, where it ends read from an outline of its own. 4: the paper's model reads its chart lookups at
+# x / W as x * (1 / W) (rounding only), on the cylinder too: since then hashed on every curved chart.
+CURVED_CHART_VERSION = 4
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
 # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights; 4: the wet
 # material mixed by W per lookup (wetmix), drop meshes cut to the frame's drops, the wet pane (wetglass).
 RENDER_VERSION = 4
 # render.split's own version: its frames render again when its sampling changes, the others keep their key.
-SPLIT_VERSION = 2
+# 3: the reflected branch traced in the same path loop as the transmitted one, after it (its samples).
+SPLIT_VERSION = 3
 
 
 class ShotError(InputError):
@@ -697,7 +699,7 @@ class Shot(_Section):
             data["pane"] = True
         data["version"] = SIMULATION_VERSION
         kind = surface_kind(self.surface)
-        if not kind.developable or kind.name == "mesh":  # hashed only there, so every other shot keeps its key
+        if kind.curved:  # hashed only there, so plane shots keep their key
             data["curved_chart_version"] = CURVED_CHART_VERSION
         tex = self.texture_path()
         if tex is not None:

@@ -83,11 +83,10 @@ def bench_mesh(counts: tuple[int, ...], budget_s: float) -> list[dict]:
     """The paper's model on the wall as a plane and as a mesh of 4096 triangles, same drops and
     substeps: UVs by arc length (an isometric chart: the flat path) and slanted (the metric path).
 
-    The three cases are measured interleaved (`measure`). `bench_mesh((10_000, 100_000), 3.0)`, two
-    runs (2026-12-21, load 0.6-1.1): mesh/plane 1.30x and 1.31x at 1e4 drops, 1.30x and 1.28x at
-    1e5; slanted/plane 1.53x and 1.60x, 1.58x and 1.56x. The target is at most 1.5x. The slanted
-    mesh's metric move reads five more channels a lookup and stamps its trail at true width
-    (docs/benchmarks.md)."""
+    The three cases are measured interleaved (`measure`). `bench_mesh((10_000, 100_000), 3.0)`, three
+    runs (2026-12-21, load 1.0-1.4): mesh/plane 1.24-1.27x, slanted/plane 1.41-1.48x at 1e4 and 1e5
+    drops; the target is at most 1.5x. The slanted mesh's metric move reads five more channels a
+    lookup and stamps its trail at true width (docs/benchmarks.md)."""
     rows = []
     print(f"{'droplets':>9} {'plane (substeps/s)':>19} {'mesh':>12} {'mesh/plane cost':>16} "
           f"{'slanted uv':>11} {'slanted/plane':>14}")

@@ -189,3 +189,15 @@ def test_texture_set_paths_resolve_check_and_hash(tmp_path):
     shot_file.write_text('[surface]\nbase_color = "color.png"\nroughness_map = "missing.png"\n')
     with pytest.raises(ShotError, match="surface.roughness_map: file not found"):
         load_shot(shot_file)
+
+
+def test_the_curved_kernels_version_is_in_every_curved_charts_key_and_in_no_planes(monkeypatch):
+    import pipeline.config as config
+
+    shots = {shape: parse_shot({"surface": {"shape": shape}} if shape != "plane" else {}, "shot.toml")
+             for shape in ("plane", "cylinder", "sphere")}
+    keys = {shape: shot.simulation_key() for shape, shot in shots.items()}
+    monkeypatch.setattr(config, "CURVED_CHART_VERSION", config.CURVED_CHART_VERSION + 1)
+    assert shots["plane"].simulation_key() == keys["plane"]
+    assert shots["cylinder"].simulation_key() != keys["cylinder"]
+    assert shots["sphere"].simulation_key() != keys["sphere"]

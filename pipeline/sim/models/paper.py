@@ -88,17 +88,17 @@ CHUNK = 128
 
 
 @numba.njit(cache=True, inline="always", error_model="numpy", fastmath=FASTMATH)
-def look_ahead(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, width: float, height: float,
-               metric: bool) -> tuple[float, float, float, float]:
+def look_ahead(start: np.ndarray, j: int, field: np.ndarray, x: float, y: float, inv_width: float,
+               inv_height: float, metric: bool) -> tuple[float, float, float, float]:
     """At chart (x, y), where a drop's next step starts: its gravity (with `metric` also J^-1 and the
-    turn, `chart_move_between`'s) kept in column j of `advance_frame`'s start-of-step values, and
+    turn, `chart_move_between`'s) kept in row j of `advance_frame`'s start-of-step values, and
     what the release test reads there, (g_n, k_xx, k_xy, k_yy), all from one set of bilinear weights."""
     g_x, g_y, g_n, _, _, kxx, kxy, kyy, jxx, jxy, jyy, turn_x, turn_y = sample_chart_and_metric(
-        field, x / width, y / height, metric)
-    start[0, j], start[1, j], start[2, j] = g_x, g_y, g_n
+        field, x * inv_width, y * inv_height, metric)
+    start[j, 0], start[j, 1], start[j, 2] = g_x, g_y, g_n
     if metric:
-        start[3, j], start[4, j], start[5, j] = metric_inverse(jxx, jxy, jyy)
-        start[6, j], start[7, j] = turn_x, turn_y
+        start[j, 3], start[j, 4], start[j, 5] = metric_inverse(jxx, jxy, jyy)
+        start[j, 6], start[j, 7] = turn_x, turn_y
     return g_n, kxx, kxy, kyy
 
 
@@ -146,31 +146,36 @@ def advance_frame(
     """
     n = x.shape[0]
     capacity = segments.shape[1]
+    # The chart lookups scale by reciprocals (divisions there were 5 % of the metric path's time).
+    inv_w = 1.0 / width
+    inv_h = 1.0 / height
     for chunk in numba.prange((n + CHUNK - 1) // CHUNK):
         lo = chunk * CHUNK
         hi = min(n, lo + CHUNK)
-        # On a curved chart, each drop's gravity and metric where it is (rows g_x, g_y, g_n, J^-1's i_xx,
+        # On a curved chart, each drop's gravity and metric where it is (columns g_x, g_y, g_n, J^-1's i_xx,
         # i_xy, i_yy and the turn): looked up once where a step ends, with the curvature its release test
-        # reads (kept in rows 8-11 where the move looks it up), and kept for the next step, which starts there.
-        start = np.empty((12, hi - lo)) if curved else np.empty((12, 0))
-        velocity = np.empty((2, hi - lo)) if metric else np.empty((2, 0))  # a substep's, before its move
+        # reads (kept in columns 8-11 where the move looks it up), and kept for the next step, which starts
+        # there. A row per drop, so a lookup writes one drop's values side by side (7 % faster than a row
+        # per value on the metric path, docs/benchmarks.md).
+        start = np.empty((hi - lo, 12)) if curved else np.empty((0, 12))
+        velocity = np.empty((hi - lo, 2)) if metric else np.empty((0, 2))  # a substep's, before its move
         for i in range(lo, hi):
             segment_count[i] = 0
             if curved:
-                look_ahead(start, i - lo, field, x[i], y[i], width, height, metric)
+                look_ahead(start, i - lo, field, x[i], y[i], inv_w, inv_h, metric)
         for _ in range(substeps):
             # Physics first, in a loop with no early exits, so independent droplets overlap;
             # a retired droplet is stepped too but never written back.
             for i in range(lo, hi):
                 gxi, gyi, gzi = gx, gy, gz
                 if curved:
-                    gxi, gyi, gzi = start[0, i - lo], start[1, i - lo], start[2, i - lo]
+                    gxi, gyi, gzi = start[i - lo, 0], start[i - lo, 1], start[i - lo, 2]
                 px, py, ux, uy = substep(
                     x[i], y[i], vx[i], vy[i], mass[i], normals, width, height, gxi, gyi, gzi,
                     affinity, max_speed, bump_epsilon, bumpy_factor, dt,
                 )
                 if metric:  # moved in the chart by the loop below
-                    velocity[0, i - lo], velocity[1, i - lo] = ux, uy
+                    velocity[i - lo, 0], velocity[i - lo, 1] = ux, uy
                     continue
                 write_back(x, y, vx, vy, alive, i, px, py, ux, uy)
             if metric:
@@ -180,15 +185,15 @@ def advance_frame(
                 # lookup with the next's.
                 for i in range(lo, hi):
                     j = i - lo
-                    dx, dy = velocity[0, j] * dt, velocity[1, j] * dt
-                    cx0 = start[3, j] * dx + start[4, j] * dy
-                    cy0 = start[5, j] * dy
-                    turn_x0, turn_y0 = start[6, j], start[7, j]
-                    start[8, j], start[9, j], start[10, j], start[11, j] = look_ahead(
-                        start, j, field, x[i] + cx0, y[i] + cy0, width, height, metric)
-                    px, py, c, s = chart_move_between(x[i], y[i], dx, dy, cx0, cy0, turn_x0, turn_y0, start[3, j],
-                                                      start[4, j], start[5, j], start[6, j], start[7, j])
-                    ux, uy = velocity[0, j], velocity[1, j]
+                    dx, dy = velocity[j, 0] * dt, velocity[j, 1] * dt
+                    cx0 = start[j, 3] * dx + start[j, 4] * dy
+                    cy0 = start[j, 5] * dy
+                    turn_x0, turn_y0 = start[j, 6], start[j, 7]
+                    start[j, 8], start[j, 9], start[j, 10], start[j, 11] = look_ahead(
+                        start, j, field, x[i] + cx0, y[i] + cy0, inv_w, inv_h, metric)
+                    px, py, c, s = chart_move_between(x[i], y[i], dx, dy, cx0, cy0, turn_x0, turn_y0, start[j, 3],
+                                                      start[j, 4], start[j, 5], start[j, 6], start[j, 7])
+                    ux, uy = velocity[j, 0], velocity[j, 1]
                     write_back(x, y, vx, vy, alive, i, px, py, ux * c + uy * s, uy * c - ux * s)
             for i in range(lo, hi):
                 if not alive[i]:
@@ -210,10 +215,10 @@ def advance_frame(
                 detached = False
                 if curved and not off:
                     if metric and not crossed:  # the move looked them up
-                        g_n, kxx, kxy, kyy = start[8, i - lo], start[9, i - lo], start[10, i - lo], start[11, i - lo]
+                        g_n, kxx, kxy, kyy = start[i - lo, 8], start[i - lo, 9], start[i - lo, 10], start[i - lo, 11]
                     else:
-                        g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, width, height, metric)
-                    off = chart_off(outline, px / width, py / height)  # off a mesh's faces
+                        g_n, kxx, kxy, kyy = look_ahead(start, i - lo, field, px, py, inv_w, inv_h, metric)
+                    off = chart_off(outline, px * inv_w, py * inv_h)  # off a mesh's faces
                     ux, uy = vx[i], vy[i]
                     pull = mass[i] * (kxx * ux * ux + 2.0 * kxy * ux * uy + kyy * uy * uy + g_n)
                     detached = not off and pull > affinity
@@ -237,13 +242,13 @@ def advance_frame(
                     x[i] = px + shift
                     stamp_x[i] += shift
                     if curved:  # x + W need not give back the lookup at x to the last bit
-                        look_ahead(start, i - lo, field, x[i], y[i], width, height, metric)
+                        look_ahead(start, i - lo, field, x[i], y[i], inv_w, inv_h, metric)
                 if not gone and wrap_v and (py < 0.0 or py >= height):  # across a seam along u, likewise
                     shift = height if py < 0.0 else -height
                     y[i] = py + shift
                     stamp_y[i] += shift
                     if curved:
-                        look_ahead(start, i - lo, field, x[i], y[i], width, height, metric)
+                        look_ahead(start, i - lo, field, x[i], y[i], inv_w, inv_h, metric)
 
 
 # --- the same physics in plain numpy (specification, oracle, baseline) -------------------------
