@@ -127,9 +127,13 @@ class DropletPath:
         estimate is unbiased; the noise of that choice (a bright reflection reached by one sample
         in twelve) is gone at the cost of a second path where the split happens.
 
-        The reflected branch (mostly one segment: to the room behind the camera) is traced on its
-        own; the transmitted one goes on in the same path loop as every unsplit lane, which starts
-        from the camera ray's hit found here rather than intersecting it again."""
+        Both branches go on in the one path loop of every unsplit lane (`trace`), which starts from
+        the camera ray's hit found here rather than intersecting it again: the transmitted first, then
+        the reflected (mostly one segment: to the room behind the camera), which waits as `pending`.
+        A reflected ray that ends at its first hit (a light that reflects nothing, or out of the
+        scene) is done here without the loop. A second loop of its own cost the default shot's
+        160x90 frame 1.25x the unsplit one's time (Dr.Jit traces every loop's Python per render);
+        one loop, 1.06-1.12x (docs/rendering.md)."""
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
         bsdf = si.bsdf(ray)
         flags = bsdf.flags()
@@ -142,29 +146,45 @@ class DropletPath:
             bs, weight = bsdf.sample(ctx, si, sampler.next_1d(split), sampler.next_2d(split), split)
             branches.append((split & (bs.pdf > 0), bs, weight))
         (go_r, bs_r, weight_r), (go_t, bs_t, weight_t) = branches
-        zero = mi.Spectrum(0.0)
-        L_reflected, _ = self.trace(
-            scene, sampler, si.spawn_ray(si.to_world(bs_r.wo)), go_r, black_lights,
-            beta=dr.select(go_r, weight_r, zero), eta=dr.select(go_r, bs_r.eta, 1.0), depth=mi.UInt32(1),
-            prev_si=si, prev_bsdf_pdf=bs_r.pdf, through_drop=mi.Bool(False),
-        )
+        # The reflected ray's first segment here: where it ends on a light that reflects nothing or
+        # leaves the scene (a pane's reflection of the room: most of them), its light is all it
+        # brings (its previous vertex is delta: no MIS), and it needs no turn of the path loop.
+        ray_r = si.spawn_ray(si.to_world(bs_r.wo))
+        si_r = scene.ray_intersect(ray_r, ray_flags=mi.RayFlags.All, coherent=False, active=go_r)
+        ends_r = ~si_r.is_valid()
+        for light in black_lights:
+            ends_r |= si_r.shape == light
+        ends_r &= go_r
+        ds_r = mi.DirectionSample3f(scene, si=si_r, ref=si)
+        L_r = dr.select(ends_r, weight_r * ds_r.emitter.eval(si_r, ends_r), mi.Spectrum(0.0))
+        go_r &= ~ends_r
+        # The transmitted branch first (where its lobes give a sample, else the reflected one); the
+        # reflected one waits as `pending` where both do.
+        first_r = go_r & ~go_t
+        branch = go_t | first_r
+        one = mi.Spectrum(1.0)
+        first_ray = dr.select(go_t, si.spawn_ray(si.to_world(bs_t.wo)), dr.select(first_r, ray_r, mi.Ray3f(ray)))
         unsplit = active & ~split
         L, valid_ray = self.trace(
-            scene, sampler, dr.select(go_t, si.spawn_ray(si.to_world(bs_t.wo)), mi.Ray3f(ray)), unsplit | go_t,
-            black_lights, beta=dr.select(go_t, weight_t, mi.Spectrum(1.0)), eta=dr.select(go_t, bs_t.eta, 1.0),
-            depth=dr.select(go_t, mi.UInt32(1), mi.UInt32(0)),
-            prev_si=dr.select(go_t, si, dr.zeros(mi.SurfaceInteraction3f)),
-            prev_bsdf_pdf=dr.select(go_t, bs_t.pdf, 1.0), through_drop=go_t, first_hit=(si, unsplit),
+            scene, sampler, first_ray, unsplit | branch, black_lights,
+            beta=dr.select(go_t, weight_t, dr.select(first_r, weight_r, one)),
+            eta=dr.select(go_t, bs_t.eta, dr.select(first_r, bs_r.eta, 1.0)),
+            depth=dr.select(branch, mi.UInt32(1), mi.UInt32(0)),
+            prev_si=dr.select(branch, si, dr.zeros(mi.SurfaceInteraction3f)),
+            prev_bsdf_pdf=dr.select(go_t, bs_t.pdf, dr.select(first_r, bs_r.pdf, 1.0)), through_drop=go_t,
+            first_hit=(si, unsplit), pending=(go_r & go_t, ray_r, weight_r, bs_r.eta, si.p, bs_r.pdf),
         )
-        return L + dr.select(go_r, L_reflected, zero), valid_ray | split
+        return L + L_r, valid_ray | split
 
     @dr.syntax
     def trace(self, scene, sampler, ray, active, black_lights, beta=None, eta=None, depth=None, prev_si=None,
-              prev_bsdf_pdf=None, through_drop=None, first_hit=None):
+              prev_bsdf_pdf=None, through_drop=None, first_hit=None, pending=None):
         """(L, valid): the path from `ray`, ended on `black_lights` (_black_emitters); the keywords
         continue a path whose previous vertex was a delta one (`prev_si`, at `depth`, throughput
         `beta`), as sample_split's branches do; `first_hit` = (si, known): `ray`'s hit where
-        `known`, not intersected again."""
+        `known`, not intersected again; `pending` = (where, ray, beta, eta, p, pdf): a second path
+        from the delta vertex at p, at depth 1, that a lane follows `where` its first path ends, its
+        radiance added to the first's."""
         bsdf_ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
         L = mi.Spectrum(0.0)
@@ -182,6 +202,9 @@ class DropletPath:
         smooth_p = mi.Point3f(0.0)  # that vertex's position and the pdf of its BSDF sample
         smooth_pdf = mi.Float(0.0)
         known_si, known = (None, None) if first_hit is None else (first_hit[0], mi.Bool(first_hit[1]))
+        waiting, wait_ray, wait_beta, wait_eta, wait_p, wait_pdf = (None,) * 6 if pending is None else (
+            mi.Bool(pending[0]), mi.Ray3f(pending[1]), mi.Spectrum(pending[2]), mi.Float(pending[3]),
+            mi.Point3f(pending[4]), mi.Float(pending[5]))
 
         while active:
             if dr.hint(first_hit is None, mode="scalar"):
@@ -251,6 +274,21 @@ class DropletPath:
             beta[rr_active] *= dr.rcp(rr_prob)
             rr_continue = sampler.next_1d() < rr_prob
             active_next &= ~rr_active | rr_continue
+            if dr.hint(pending is not None, mode="scalar"):
+                # A lane whose path ended takes up its pending one: from the delta vertex at wait_p (the
+                # next hit's emission needs only its position), depth 1, nothing smooth seen yet.
+                restart = active & ~active_next & waiting
+                ray = dr.select(restart, wait_ray, ray)
+                beta = dr.select(restart, wait_beta, beta)
+                eta = dr.select(restart, wait_eta, eta)
+                depth = dr.select(restart, mi.UInt32(1), depth)
+                prev_si.p = dr.select(restart, wait_p, prev_si.p)
+                prev_bsdf_pdf = dr.select(restart, wait_pdf, prev_bsdf_pdf)
+                prev_bsdf_delta |= restart
+                seen_smooth &= ~restart
+                through_drop &= ~restart
+                waiting &= ~restart
+                active_next |= restart
             active = active_next
 
         return L, valid_ray
