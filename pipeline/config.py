@@ -62,10 +62,12 @@ CURVED_CHART_VERSION = 4
 # Bumped whenever the render's output for the same settings changes, so old frames are redone.
 # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights; 4: the wet
 # material mixed by W per lookup (wetmix), drop meshes cut to the frame's drops, the wet pane (wetglass).
-RENDER_VERSION = 4
+# 5: the studio's shadow rays all go to the window, its sky left to BSDF sampling (render/lights.py).
+RENDER_VERSION = 5
 # render.split's own version: its frames render again when its sampling changes, the others keep their key.
 # 3: the reflected branch traced in the same path loop as the transmitted one, after it (its samples).
-SPLIT_VERSION = 3
+# 4: a camera path splits again at its second drop or pane interface (integrators.SPLIT_DEPTH).
+SPLIT_VERSION = 4
 
 
 class ShotError(InputError):

@@ -12,8 +12,9 @@ heuristic from that vertex, so a sharp glossy lobe keeps its correctly refracted
 highlight, and small lights (the sun) come through the shadow ray. Light seen through droplets
 from the camera stays as in `path`. Measured for noise (`droplets bench noise`,
 docs/benchmarks.md): the shots' remaining noise is mostly in the primary samples (fixed by the
-sampler, render/samplers.py) and in which light a shadow ray picks (scene.py weighs the studio
-lights); Russian roulette from depth 3, 5, 8 or 12 made no difference at equal time.
+sampler, render/samplers.py) and in which light a shadow ray picks (render/lights.py sends the
+studio's to the window and leaves its sky to BSDF sampling); Russian roulette from depth 3, 5, 8
+or 12 made no difference at equal time.
 `render.clamp` is the opt-in, biased firefly clamp.
 """
 
@@ -28,6 +29,11 @@ from .plugins import register_python_plugin
 NAME = "droplet_path"
 # Droplet interfaces a shadow ray may pass: 2 per droplet (in and out), a few overlapping drops.
 SHADOW_PASSES = 6
+# render.split splits a camera path at its first SPLIT_DEPTH drop or pane interfaces (a chain of
+# delta vertices from the camera). Measured at 160x90, 64 spp (docs/rendering.md): a second split
+# takes window_rain's RMSE from 0.54 to 0.36 of the unsplit frame's for 1.38x its time against 1.22x
+# (the light inside its drops); a third gains nothing (0.36, 1.60x).
+SPLIT_DEPTH = 2
 
 
 # The surface shape's id in the scene (render/scene.py SURFACE_ID; not imported: scene imports us).
@@ -51,6 +57,13 @@ def _black_emitters(scene: mi.Scene) -> list:
         if "reflectance.value" in params and float(np.max(np.array(params["reflectance.value"]))) == 0.0:
             black.append(mi.ShapePtr(shape))
     return black
+
+
+def _splits(flags):
+    """Where a BSDF is a drop's or the pane's (delta reflection and delta transmission, nothing
+    smooth): where render.split follows both branches."""
+    return (mi.has_flag(flags, mi.BSDFFlags.DeltaReflection) & mi.has_flag(flags, mi.BSDFFlags.DeltaTransmission)
+            & ~mi.has_flag(flags, mi.BSDFFlags.Smooth))
 
 
 def _is_droplet(si: mi.SurfaceInteraction3f, ray: mi.Ray3f, surface=None):
@@ -133,12 +146,12 @@ class DropletPath:
         A reflected ray that ends at its first hit (a light that reflects nothing, or out of the
         scene) is done here without the loop. A second loop of its own cost the default shot's
         160x90 frame 1.25x the unsplit one's time (Dr.Jit traces every loop's Python per render);
-        one loop, 1.06-1.12x (docs/rendering.md)."""
+        one loop, 1.06-1.12x (docs/rendering.md). The loop splits once more at the path's next
+        drop or pane interface (SPLIT_DEPTH) where no reflected branch is waiting."""
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
         bsdf = si.bsdf(ray)
         flags = bsdf.flags()
-        split = (active & si.is_valid() & mi.has_flag(flags, mi.BSDFFlags.DeltaReflection)
-                 & mi.has_flag(flags, mi.BSDFFlags.DeltaTransmission) & ~mi.has_flag(flags, mi.BSDFFlags.Smooth))
+        split = active & si.is_valid() & _splits(flags)
         branches = []
         for lobe in (mi.BSDFFlags.DeltaReflection, mi.BSDFFlags.DeltaTransmission):
             ctx = mi.BSDFContext()
@@ -184,7 +197,8 @@ class DropletPath:
         `beta`), as sample_split's branches do; `first_hit` = (si, known): `ray`'s hit where
         `known`, not intersected again; `pending` = (where, ray, beta, eta, p, pdf): a second path
         from the delta vertex at p, at depth 1, that a lane follows `where` its first path ends, its
-        radiance added to the first's."""
+        radiance added to the first's. With `pending` (render.split) a lane whose slot is free also
+        splits at its delta vertices below SPLIT_DEPTH, its reflected branch waiting there."""
         bsdf_ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
         L = mi.Spectrum(0.0)
@@ -205,6 +219,10 @@ class DropletPath:
         waiting, wait_ray, wait_beta, wait_eta, wait_p, wait_pdf = (None,) * 6 if pending is None else (
             mi.Bool(pending[0]), mi.Ray3f(pending[1]), mi.Spectrum(pending[2]), mi.Float(pending[3]),
             mi.Point3f(pending[4]), mi.Float(pending[5]))
+        wait_depth = None if pending is None else mi.UInt32(1)  # the pending path's first vertex
+        ctx_r, ctx_t = mi.BSDFContext(), mi.BSDFContext()  # one branch's lobes each (sample_split)
+        ctx_r.type_mask = +mi.BSDFFlags.DeltaReflection
+        ctx_t.type_mask = +mi.BSDFFlags.DeltaTransmission
 
         while active:
             if dr.hint(first_hit is None, mode="scalar"):
@@ -249,6 +267,29 @@ class DropletPath:
             bsdf_sample, bsdf_weight = bsdf.sample(
                 bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next
             )
+            if dr.hint(pending is not None, mode="scalar"):
+                # Split again at the next drop or pane interface of a camera path that has met only
+                # such interfaces (light inside a drop: the pane under it, the drop's far side),
+                # where the lane holds no pending path: the transmitted branch goes on, the
+                # reflected one waits (or goes on alone where nothing is transmitted: total internal
+                # reflection). Unbiased as the first split: whether a vertex splits depends only on
+                # the path before it.
+                resplit = active_next & ~waiting & ~seen_smooth & (depth < SPLIT_DEPTH) & _splits(bsdf.flags())
+                bs_r, w_r = bsdf.sample(ctx_r, si, sampler.next_1d(resplit), sampler.next_2d(resplit), resplit)
+                bs_t, w_t = bsdf.sample(ctx_t, si, sampler.next_1d(resplit), sampler.next_2d(resplit), resplit)
+                go_r = resplit & (bs_r.pdf > 0)
+                go_t = resplit & (bs_t.pdf > 0)
+                park = go_r & go_t
+                take_r = go_r & ~go_t
+                bsdf_sample = dr.select(go_t, bs_t, dr.select(take_r, bs_r, bsdf_sample))
+                bsdf_weight = dr.select(go_t, w_t, dr.select(take_r, w_r, bsdf_weight))
+                wait_ray = dr.select(park, si.spawn_ray(si.to_world(bs_r.wo)), wait_ray)
+                wait_beta = dr.select(park, beta * w_r, wait_beta)
+                wait_eta = dr.select(park, eta * bs_r.eta, wait_eta)
+                wait_p = dr.select(park, si.p, wait_p)
+                wait_pdf = dr.select(park, bs_r.pdf, wait_pdf)
+                wait_depth = dr.select(park, depth + 1, wait_depth)
+                waiting |= park
             ray = si.spawn_ray(si.to_world(bsdf_sample.wo))
             delta = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.Delta)
             refracted = mi.has_flag(bsdf_sample.sampled_type, mi.BSDFFlags.DeltaTransmission)
@@ -281,7 +322,7 @@ class DropletPath:
                 ray = dr.select(restart, wait_ray, ray)
                 beta = dr.select(restart, wait_beta, beta)
                 eta = dr.select(restart, wait_eta, eta)
-                depth = dr.select(restart, mi.UInt32(1), depth)
+                depth = dr.select(restart, wait_depth, depth)
                 prev_si.p = dr.select(restart, wait_p, prev_si.p)
                 prev_bsdf_pdf = dr.select(restart, wait_pdf, prev_bsdf_pdf)
                 prev_bsdf_delta |= restart

@@ -86,14 +86,19 @@ def lights_dict(shot: Shot) -> dict[str, Any]:
         out["window"] = _area_light(centre, camera.target, light.window_size, window)
         if light.environment > 0:
             out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.environment}}
-            # Shadow rays pick a light in proportion to sampling_weight (Mitsuba: 1 each). Weigh
-            # each by the irradiance it gives the surface (window: radiance x solid angle; sky:
-            # pi x radiance) so the dim sky no longer takes half of them. Unbiased (MIS sees the
-            # same pdf); measured in `droplets bench noise` (render/integrators.py header).
+            # Shadow rays pick a light in proportion to sampling_weight (Mitsuba: 1 each): every one
+            # goes to the window, and the sky is left to BSDF sampling (weight 0; MIS then gives a
+            # BSDF sample that reaches it weight 1: unbiased). Mitsuba samples a constant sky
+            # uniformly over the sphere, half of it below the surface, where a BSDF's own sampling
+            # (the cosine lobe of a rough wall, a glossy lobe) is the best strategy for constant
+            # light. Measured (docs/rendering.md): the default shot's split 64 spp frame 0.81x the
+            # RMSE of weighing the two by their irradiance. A window that gives no light leaves the
+            # sky its weight (Mitsuba needs one light to pick).
             area = light.window_size[0] * light.window_size[1]
             solid_angle = min(area / float(np.sum((centre - camera.target) ** 2)), 2 * math.pi)
-            out["window"]["emitter"]["sampling_weight"] = window * solid_angle
-            out["sky"]["sampling_weight"] = math.pi * light.environment
+            window_weight = window * solid_angle
+            out["window"]["emitter"]["sampling_weight"] = window_weight
+            out["sky"]["sampling_weight"] = 0.0 if window_weight > 0 else math.pi * light.environment
     elif light.type == "constant":
         out["sky"] = {"type": "constant", "radiance": {"type": "rgb", "value": light.radiance}}
     elif light.type == "envmap":

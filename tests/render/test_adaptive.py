@@ -173,7 +173,7 @@ def test_a_flat_lit_wall_has_no_step_between_tiles_that_stopped_early_and_those_
     if not render_variant.startswith("llvm"):
         pytest.skip("adaptive sampling needs a JIT variant")
     reference = flat_wall_renderer(tmp_path / "ref", render_variant, spp=1024).render_frame(1)
-    renderer = flat_wall_renderer(tmp_path / "ad", render_variant, spp=256, noise_threshold=0.012, min_spp=32)
+    renderer = flat_wall_renderer(tmp_path / "ad", render_variant, spp=256, noise_threshold=0.006, min_spp=32)
     image = renderer.render_frame(1)
     spp = renderer.spp_map
     luminance = np.array([0.2126, 0.7152, 0.0722])
@@ -181,7 +181,7 @@ def test_a_flat_lit_wall_has_no_step_between_tiles_that_stopped_early_and_those_
     z = tile_steps(residual, spp)
     # Tiles stopped at different rounds, and enough pairs of them meet to see a step.
     assert len(np.unique(spp)) >= 2 and len(z) >= 10, (np.unique(spp, return_counts=True), len(z))
-    # No pair steps beyond 4.5 sigma (of about 80 pairs, a false alarm once in ~10^4 runs).
+    # No pair steps beyond 4.5 sigma (of about 40 pairs, a false alarm once in ~10^4 runs).
     assert z.max() < 4.5, z.max()
     # ... and the tiles of each spp are, in their mean, the reference's (no darker early stoppers).
     for count in np.unique(spp):

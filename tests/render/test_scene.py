@@ -188,10 +188,12 @@ def test_lights_from_the_shot(render_variant, light, expect):
     assert scene_dict(plain, surface, first_frame(plain, surface, [], []), 0)["integrator"]["type"] == "path"
 
 
-def test_studio_shadow_rays_pick_each_light_by_the_irradiance_it_gives(render_variant):
+def test_studio_shadow_rays_all_go_to_the_window_and_bsdf_sampling_finds_the_sky(render_variant):
     """Mitsuba picks a shadow ray's light in proportion to `sampling_weight` (1 each by default,
-    which sent half of them to the dim sky): the window by radiance x solid angle, the sky by pi x
-    radiance. Unbiased (the image tests' references, made with equal weights, still pass)."""
+    which sent half of them to the dim sky, sampled uniformly over the sphere): the window takes
+    them all, the sky is reached by BSDF sampling alone (MIS weight 1 there: unbiased, and the
+    image tests' references, made with equal weights, still pass). A window that gives no light
+    leaves the sky its weight, so there is a light to pick."""
     import mitsuba as mi
 
     from pipeline.render.camera import camera_placement
@@ -205,12 +207,15 @@ def test_studio_shadow_rays_pick_each_light_by_the_irradiance_it_gives(render_va
     distance2 = float(np.sum((window_centre(shot, camera_placement(shot)) - target) ** 2))
     window = STUDIO_WINDOW_RADIANCE * shot.light.radiance * np.prod(shot.light.window_size) / distance2
     assert d["window"]["emitter"]["sampling_weight"] == pytest.approx(window)
-    assert d["sky"]["sampling_weight"] == pytest.approx(math.pi * shot.light.environment)
+    assert d["sky"]["sampling_weight"] == 0.0
     scene = mi.load_dict(d)
     pdfs = [float(np.asarray(scene.pdf_emitter(i)).ravel()[0]) for i in range(len(scene.emitters()))]
-    assert sum(pdfs) == pytest.approx(1.0)
-    share = window / (window + math.pi * shot.light.environment)
-    assert max(pdfs) == pytest.approx(share) and share > 0.6
+    assert sorted(pdfs) == [0.0, 1.0]
+
+    dark = small_shot(light={"type": "studio", "radiance": 0.0})
+    d = scene_dict(dark, surface, first_frame(dark, surface, [], []), 0)
+    assert d["sky"]["sampling_weight"] == pytest.approx(math.pi * dark.light.environment)
+    mi.load_dict(d)
 
 
 # --- what Mitsuba sees -------------------------------------------------------------------------

@@ -112,3 +112,20 @@ def test_paths_end_only_on_lights_that_reflect_nothing(tmp_path, render_variant)
         "type": "rectangle", "emitter": {"type": "area", "radiance": {"type": "rgb", "value": 1.0}},
         "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": 0.5}}}})
     assert _black_emitters(grey) == []
+
+
+def test_a_second_split_inside_the_drops_keeps_the_picture_and_lowers_their_noise(tmp_path, render_variant,
+                                                                                  monkeypatch):
+    """Light inside a drop on the pane (its second interface: the glass under it, its far side) splits
+    too (integrators.SPLIT_DEPTH): the same picture as splitting once, with less noise."""
+    if not render_variant.startswith("llvm"):
+        pytest.skip("droplet_path (the splitting) runs in the JIT variants")
+    import pipeline.render.integrators as integrators
+
+    assert integrators.SPLIT_DEPTH == 2
+    r = renderer(tmp_path, render_variant, pane=True, split=True)
+    twice = mean_and_variance(r)
+    monkeypatch.setattr(integrators, "SPLIT_DEPTH", 1)  # read when the path loop is traced: every render
+    once = mean_and_variance(r)
+    assert block_z(*twice, *once).max() < 4.5
+    assert twice[1].mean() < 0.5 * once[1].mean(), (twice[1].mean(), once[1].mean())  # measured: 0.1
