@@ -66,7 +66,8 @@ CURVED_CHART_VERSION = 4
 RENDER_VERSION = 5
 # render.split's own version: its frames render again when its sampling changes, the others keep their key.
 # 3: the reflected branch traced in the same path loop as the transmitted one, after it (its samples).
-# 4: a camera path splits again at its second drop or pane interface (integrators.SPLIT_DEPTH).
+# 4: through a pane, a camera path splits again at its second drop or pane interface
+# (integrators.SPLIT_DEPTH_THROUGH_GLASS).
 SPLIT_VERSION = 4
 
 

@@ -29,11 +29,14 @@ from .plugins import register_python_plugin
 NAME = "droplet_path"
 # Droplet interfaces a shadow ray may pass: 2 per droplet (in and out), a few overlapping drops.
 SHADOW_PASSES = 6
-# render.split splits a camera path at its first SPLIT_DEPTH drop or pane interfaces (a chain of
-# delta vertices from the camera). Measured at 160x90, 64 spp (docs/rendering.md): a second split
-# takes window_rain's RMSE from 0.54 to 0.36 of the unsplit frame's for 1.38x its time against 1.22x
-# (the light inside its drops); a third gains nothing (0.36, 1.60x).
-SPLIT_DEPTH = 2
+# Through a pane, render.split splits a camera path at its first SPLIT_DEPTH_THROUGH_GLASS drop or
+# pane interfaces (a chain of delta vertices from the camera), elsewhere at the first only (the
+# integrator's `split_depth`, render/scene.py). Measured at 160x90, 64 spp (docs/rendering.md): a
+# second split takes window_rain's RMSE from 0.54 to 0.36 of the unsplit frame's (the light inside
+# its drops meets the glass under them); a third gains nothing (0.36, for more time). On an opaque
+# wall the second interface of light inside a drop is the wall: a second split there gains nothing
+# (0.0017 either way on the default shot) and its code costs the small frame up to a fifth more time.
+SPLIT_DEPTH_THROUGH_GLASS = 2
 
 
 # The surface shape's id in the scene (render/scene.py SURFACE_ID; not imported: scene imports us).
@@ -90,6 +93,8 @@ class DropletPath:
         self.clamp = float(props.get("clamp", 0.0))
         # Split a camera path at its first drop or pane hit (render.split, sample_split).
         self.split = bool(props.get("split", False))
+        # How many drop or pane interfaces of a camera path split (SPLIT_DEPTH_THROUGH_GLASS).
+        self.split_depth = int(props.get("split_depth", 1))
 
     @dr.syntax
     def shadow_transmittance(
@@ -147,7 +152,7 @@ class DropletPath:
         scene) is done here without the loop. A second loop of its own cost the default shot's
         160x90 frame 1.25x the unsplit one's time (Dr.Jit traces every loop's Python per render);
         one loop, 1.06-1.12x (docs/rendering.md). The loop splits once more at the path's next
-        drop or pane interface (SPLIT_DEPTH) where no reflected branch is waiting."""
+        drop or pane interface (up to `split_depth`) where no reflected branch is waiting."""
         si = scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True, active=active)
         bsdf = si.bsdf(ray)
         flags = bsdf.flags()
@@ -198,7 +203,7 @@ class DropletPath:
         `known`, not intersected again; `pending` = (where, ray, beta, eta, p, pdf): a second path
         from the delta vertex at p, at depth 1, that a lane follows `where` its first path ends, its
         radiance added to the first's. With `pending` (render.split) a lane whose slot is free also
-        splits at its delta vertices below SPLIT_DEPTH, its reflected branch waiting there."""
+        splits at its delta vertices below `split_depth`, its reflected branch waiting there."""
         bsdf_ctx = mi.BSDFContext()
         ray = mi.Ray3f(ray)
         L = mi.Spectrum(0.0)
@@ -267,14 +272,14 @@ class DropletPath:
             bsdf_sample, bsdf_weight = bsdf.sample(
                 bsdf_ctx, si, sampler.next_1d(), sampler.next_2d(), active_next
             )
-            if dr.hint(pending is not None, mode="scalar"):
+            if dr.hint(pending is not None and self.split_depth > 1, mode="scalar"):
                 # Split again at the next drop or pane interface of a camera path that has met only
                 # such interfaces (light inside a drop: the pane under it, the drop's far side),
                 # where the lane holds no pending path: the transmitted branch goes on, the
                 # reflected one waits (or goes on alone where nothing is transmitted: total internal
                 # reflection). Unbiased as the first split: whether a vertex splits depends only on
                 # the path before it.
-                resplit = active_next & ~waiting & ~seen_smooth & (depth < SPLIT_DEPTH) & _splits(bsdf.flags())
+                resplit = active_next & ~waiting & ~seen_smooth & (depth < self.split_depth) & _splits(bsdf.flags())
                 bs_r, w_r = bsdf.sample(ctx_r, si, sampler.next_1d(resplit), sampler.next_2d(resplit), resplit)
                 bs_t, w_t = bsdf.sample(ctx_t, si, sampler.next_1d(resplit), sampler.next_2d(resplit), resplit)
                 go_r = resplit & (bs_r.pdf > 0)
@@ -338,7 +343,7 @@ class DropletPath:
         return []
 
     def to_string(self):
-        return f"DropletPathIntegrator[max_depth={self.max_depth}, split={self.split}]"
+        return f"DropletPathIntegrator[max_depth={self.max_depth}, split={self.split}, split_depth={self.split_depth}]"
 
 
 def droplet_path_class() -> type:

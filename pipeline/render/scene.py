@@ -69,7 +69,7 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
     # A Python integrator in a scalar variant runs Python per sample (hours per frame): the scalar
     # fallback keeps Mitsuba's own `path` and so the black-shadow limitation under a sun.
     if shot.render.transparent_shadows and not mi.variant().startswith("scalar"):
-        from .integrators import register
+        from .integrators import SPLIT_DEPTH_THROUGH_GLASS, register
 
         kind = register()
     inner: dict[str, Any] = {"type": kind, "max_depth": shot.render.max_depth}
@@ -79,6 +79,8 @@ def integrator_dict(shot: Shot, aovs: bool) -> dict[str, Any]:
             inner["clamp"] = shot.render.clamp
         if shot.render.splits:
             inner["split"] = True
+            if shot.surface.material == "pane":  # light inside the drops meets the glass: split there too
+                inner["split_depth"] = SPLIT_DEPTH_THROUGH_GLASS
     if not aovs:
         return inner
     return {"type": "aov", "aovs": aov_list(), "image": inner}

@@ -116,16 +116,24 @@ def test_paths_end_only_on_lights_that_reflect_nothing(tmp_path, render_variant)
 
 def test_a_second_split_inside_the_drops_keeps_the_picture_and_lowers_their_noise(tmp_path, render_variant,
                                                                                   monkeypatch):
-    """Light inside a drop on the pane (its second interface: the glass under it, its far side) splits
-    too (integrators.SPLIT_DEPTH): the same picture as splitting once, with less noise."""
+    """Through a pane, light inside a drop (its second interface: the glass under it, its far side)
+    splits too (integrators.SPLIT_DEPTH_THROUGH_GLASS): the same picture as splitting once, with
+    less noise. On an opaque wall a path splits once (its second interface is the wall)."""
     if not render_variant.startswith("llvm"):
         pytest.skip("droplet_path (the splitting) runs in the JIT variants")
     import pipeline.render.integrators as integrators
 
-    assert integrators.SPLIT_DEPTH == 2
+    assert integrators.SPLIT_DEPTH_THROUGH_GLASS == 2
     r = renderer(tmp_path, render_variant, pane=True, split=True)
+    assert "split_depth=2" in str(r.scene.integrator())
     twice = mean_and_variance(r)
-    monkeypatch.setattr(integrators, "SPLIT_DEPTH", 1)  # read when the path loop is traced: every render
-    once = mean_and_variance(r)
+    monkeypatch.setattr(integrators, "SPLIT_DEPTH_THROUGH_GLASS", 1)  # read when the scene is built
+    once_renderer = renderer(tmp_path, render_variant, pane=True, split=True)
+    assert "split_depth=1" in str(once_renderer.scene.integrator())
+    once = mean_and_variance(once_renderer)
     assert block_z(*twice, *once).max() < 4.5
     assert twice[1].mean() < 0.5 * once[1].mean(), (twice[1].mean(), once[1].mean())  # measured: 0.1
+    monkeypatch.undo()
+    (tmp_path / "wall").mkdir()
+    wall = renderer(tmp_path / "wall", render_variant, pane=False, split=True)
+    assert "split_depth=1" in str(wall.scene.integrator())
