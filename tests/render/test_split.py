@@ -137,3 +137,22 @@ def test_a_second_split_inside_the_drops_keeps_the_picture_and_lowers_their_nois
     (tmp_path / "wall").mkdir()
     wall = renderer(tmp_path / "wall", render_variant, pane=False, split=True)
     assert "split_depth=1" in str(wall.scene.integrator())
+
+
+def test_a_frame_split_twice_through_the_pane_is_the_same_bytes_on_one_drjit_thread(tmp_path, render_variant):
+    import drjit as dr
+
+    if not render_variant.startswith("llvm"):
+        pytest.skip("droplet_path (the splitting) runs in the JIT variants")
+    threads = dr.thread_count()
+    if threads < 2:
+        pytest.skip("drjit runs on one thread here")
+    r = renderer(tmp_path, render_variant, pane=True, split=True)
+    assert "split_depth=2" in str(r.scene.integrator())
+    images = [r.render_frame(2, spp=16), r.render_frame(2, spp=16)]
+    dr.set_thread_count(1)
+    try:
+        images.append(r.render_frame(2, spp=16))
+    finally:
+        dr.set_thread_count(threads)
+    assert images[0].tobytes() == images[1].tobytes() == images[2].tobytes()
