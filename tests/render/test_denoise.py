@@ -52,19 +52,20 @@ def rmse(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.sqrt(np.mean((a.astype(np.float64) - b.astype(np.float64)) ** 2)))
 
 
-# Measured here: 0.59 (independent) and 0.64 (multijitter). Before the studio lights were weighed
-# by their irradiance the noisy 4 spp frame was 2.6x noisier and the ratio 0.34: the denoised
-# error is lower now (0.014 against 0.019), there is just less noise left to take off.
+# Measured here at 1 spp: 0.53 (independent and multijitter; RMSE 0.047 noisy, 0.025 denoised).
+# At 4 spp, since the studio's sky is left to BSDF sampling, the noisy frame (0.030 independent,
+# 0.015 multijitter) is down to what OIDN itself smooths away on this 96x54 frame, and the ratio
+# 0.95-0.98: there is too little noise left at 4 spp to show what the denoiser takes off.
 @needs_oidn
 @pytest.mark.parametrize(("sampler", "most"), [("independent", 0.75), ("multijitter", 0.75)])
-def test_denoised_4spp_is_closer_to_the_reference_than_the_noisy_frame(tmp_path, render_variant, sampler, most):
+def test_denoised_1spp_is_closer_to_the_reference_than_the_noisy_frame(tmp_path, render_variant, sampler, most):
     shot = tmp_path / "tiny.toml"
     shot.write_text(TINY + f'[render]\nsampler = "{sampler}"\n')
     sim = tmp_path / "sim"
     assert main(["simulate", str(shot), "--out", str(sim)]) == 0
     # The reference's own noise is a floor under both RMSEs: 1024 spp keeps it well below them.
     assert render(shot, sim, tmp_path / "ref", "--spp", "1024") == 0
-    assert render(shot, sim, tmp_path / "dn", "--spp", "4", "--denoise") == 0
+    assert render(shot, sim, tmp_path / "dn", "--spp", "1", "--denoise") == 0
     reference = read_exr(frame(tmp_path / "ref"))[0]["RGBA"][..., :3]
     channels, header = read_exr(frame(tmp_path / "dn"))
     noisy = channels["noisy"]  # read_exr groups noisy.R/G/B into one layer
