@@ -369,10 +369,12 @@ class RenderSection(_Section):
     this (biased: energy is lost; named in the frame header). None: unbiased. Needs
     transparent_shadows (droplet_path does the clamping)."""
     split: bool = True
-    """Split a camera path where it first meets a drop or the pane: follow both the reflected and
-    the refracted light, each weighted by its Fresnel energy, instead of one at random (unbiased;
-    about half the noise on drops and glass for a second path there; docs/rendering.md). It is
-    droplet_path's: with transparent_shadows = false, or in the scalar variant, it is off."""
+    """Split a camera path where it first meets a drop or the pane (through a pane also at the next
+    such interface, inside the drop): follow both the reflected and the refracted light, each
+    weighted by its Fresnel energy, instead of one at random (unbiased; at 64 spp the RMSE 0.47 of
+    choosing at random on the default shot, 0.36 on window_rain, for 1.1-1.6x the time;
+    docs/rendering.md). It is droplet_path's: with transparent_shadows = false, or in the scalar
+    variant, it is off."""
     noise_threshold: float | None = Field(None, gt=0, le=1)
     """Adaptive sampling (docs/rendering.md, samples where the noise is): a tile of pixels stops
     sampling once every pixel's estimated noise (the standard error of its mean luminance over the
