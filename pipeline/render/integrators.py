@@ -69,6 +69,19 @@ def _splits(flags):
             & ~mi.has_flag(flags, mi.BSDFFlags.Smooth))
 
 
+def _branches(bsdf, si, sampler, active) -> list:
+    """[(go, sample, weight)] of a splitting vertex's reflected lobes, then its transmitted ones,
+    where `active`: each branch samples only its own lobes (the BSDF context's type mask), weighted
+    by their Fresnel energy; `go` where its lobes give a sample."""
+    branches = []
+    for lobe in (mi.BSDFFlags.DeltaReflection, mi.BSDFFlags.DeltaTransmission):
+        ctx = mi.BSDFContext()
+        ctx.type_mask = +lobe
+        bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active), sampler.next_2d(active), active)
+        branches.append((active & (bs.pdf > 0), bs, weight))
+    return branches
+
+
 def _is_droplet(si: mi.SurfaceInteraction3f, ray: mi.Ray3f, surface=None):
     """Hits on something light passes straight through: the drops, and a glass pane unless
     `surface` (the surface's ShapePtr) is given. Shadow rays let both through (the pane with the
@@ -157,13 +170,7 @@ class DropletPath:
         bsdf = si.bsdf(ray)
         flags = bsdf.flags()
         split = active & si.is_valid() & _splits(flags)
-        branches = []
-        for lobe in (mi.BSDFFlags.DeltaReflection, mi.BSDFFlags.DeltaTransmission):
-            ctx = mi.BSDFContext()
-            ctx.type_mask = +lobe
-            bs, weight = bsdf.sample(ctx, si, sampler.next_1d(split), sampler.next_2d(split), split)
-            branches.append((split & (bs.pdf > 0), bs, weight))
-        (go_r, bs_r, weight_r), (go_t, bs_t, weight_t) = branches
+        (go_r, bs_r, weight_r), (go_t, bs_t, weight_t) = _branches(bsdf, si, sampler, split)
         # The reflected ray's first segment here: where it ends on a light that reflects nothing or
         # leaves the scene (a pane's reflection of the room: most of them), its light is all it
         # brings (its previous vertex is delta: no MIS), and it needs no turn of the path loop.
@@ -225,9 +232,6 @@ class DropletPath:
             mi.Bool(pending[0]), mi.Ray3f(pending[1]), mi.Spectrum(pending[2]), mi.Float(pending[3]),
             mi.Point3f(pending[4]), mi.Float(pending[5]))
         wait_depth = None if pending is None else mi.UInt32(1)  # the pending path's first vertex
-        ctx_r, ctx_t = mi.BSDFContext(), mi.BSDFContext()  # one branch's lobes each (sample_split)
-        ctx_r.type_mask = +mi.BSDFFlags.DeltaReflection
-        ctx_t.type_mask = +mi.BSDFFlags.DeltaTransmission
 
         while active:
             if dr.hint(first_hit is None, mode="scalar"):
@@ -280,10 +284,7 @@ class DropletPath:
                 # reflection). Unbiased as the first split: whether a vertex splits depends only on
                 # the path before it.
                 resplit = active_next & ~waiting & ~seen_smooth & (depth < self.split_depth) & _splits(bsdf.flags())
-                bs_r, w_r = bsdf.sample(ctx_r, si, sampler.next_1d(resplit), sampler.next_2d(resplit), resplit)
-                bs_t, w_t = bsdf.sample(ctx_t, si, sampler.next_1d(resplit), sampler.next_2d(resplit), resplit)
-                go_r = resplit & (bs_r.pdf > 0)
-                go_t = resplit & (bs_t.pdf > 0)
+                (go_r, bs_r, w_r), (go_t, bs_t, w_t) = _branches(bsdf, si, sampler, resplit)
                 park = go_r & go_t
                 take_r = go_r & ~go_t
                 bsdf_sample = dr.select(go_t, bs_t, dr.select(take_r, bs_r, bsdf_sample))
