@@ -283,11 +283,9 @@ def _timed_rows(cells, frame: int, ref, ref_mse) -> tuple[dict, dict]:
 
 def _frame_errors(renderer, frame: int, spp: int, ref, ref_mse) -> dict:
     """RMSE noisy and denoised of the frame at `spp` (seed = frame), its bias and mean spp."""
-    from ..render.denoise import denoise
-
     renderer.render_frame(frame, spp=spp, seed=frame + 1)  # kernels that bake the count in: compiled here
     image = renderer.render_frame(frame, spp=spp, seed=frame)
-    clean = denoise(image[..., :3], *renderer.denoise_guides(image, frame))
+    clean, _ = renderer.denoised(image, frame)
     spp_map = None if renderer.spp_map is None else renderer.spp_map.copy()
     mean_spp = float(spp_map.mean()) if spp_map is not None else float(spp)
     return {"rmse": _rmse(image, ref, ref_mse), "rmse_dn": _rmse(clean, ref, ref_mse), "image": image,
@@ -296,12 +294,10 @@ def _frame_errors(renderer, frame: int, spp: int, ref, ref_mse) -> dict:
 
 def _frame_seconds(renderer, frame: int, spp: int) -> tuple[float, float]:
     """(seconds to render the frame, seconds to make its guides and denoise it)."""
-    from ..render.denoise import denoise
-
     start = _clock()
     image = renderer.render_frame(frame, spp=spp, seed=frame)
     rendered = _clock()
-    denoise(image[..., :3], *renderer.denoise_guides(image, frame))
+    renderer.denoised(image, frame)
     return rendered - start, _clock() - rendered
 
 

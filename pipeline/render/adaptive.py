@@ -138,16 +138,21 @@ class PassSums:
         """(H, W, C) float32: each pixel's mean over its samples."""
         return (self.total / np.maximum(self.samples, 1)[..., None]).astype(np.float32)
 
+    def variance(self) -> np.ndarray:
+        """(H, W) each pixel's estimated variance of its mean luminance (the `error` below before
+        smoothing and scaling): what the denoiser weighs its own error against (render/denoise.py)."""
+        n = np.maximum(self.samples, 1).astype(np.float64)
+        lum = self.total[..., :3] @ LUMINANCE / n
+        return np.maximum(self.square - n * lum * lum, 0.0) / np.maximum(self.passes - 1, 1) / n
+
     def error(self) -> np.ndarray:
         """(H, W) each pixel's estimated relative error: the standard error of its mean luminance
         over sqrt(max(luminance, LUMINANCE_FLOOR)). A pass of m samples has the variance s^2 / m,
         s^2 estimated as sum m_j (L_j - L)^2 / (passes - 1); the mean's is s^2 / samples. The
         variance is smoothed over the pixel's 3 x 3 neighbours, so a few passes give a steadier
         estimate."""
-        n = np.maximum(self.samples, 1).astype(np.float64)
-        lum = self.total[..., :3] @ LUMINANCE / n
-        spread = np.maximum(self.square - n * lum * lum, 0.0) / np.maximum(self.passes - 1, 1)
-        return np.sqrt(_box3(spread / n) / np.maximum(_box3(lum), LUMINANCE_FLOOR))
+        lum = self.total[..., :3] @ LUMINANCE / np.maximum(self.samples, 1)
+        return np.sqrt(_box3(self.variance()) / np.maximum(_box3(lum), LUMINANCE_FLOOR))
 
 
 def tiles_above(error: np.ndarray, threshold: float, tile: int = TILE) -> np.ndarray:
@@ -174,9 +179,10 @@ def spp_histogram(spp: np.ndarray) -> str:
 # --- rendering (JIT variants) --------------------------------------------------------------
 
 
-def render_adaptive(scene, plan: AdaptivePlan, seed: int) -> tuple[np.ndarray, np.ndarray]:
+def render_adaptive(scene, plan: AdaptivePlan, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Render the scene's frame by `plan`: ((H, W, C) float32 image, R G B A then the integrator's
-    AOVs, the film's channels; (H, W) int32 spp of each pixel)."""
+    AOVs, the film's channels; (H, W) int32 spp of each pixel; (H, W) float64 variance of each
+    pixel's mean luminance, `PassSums.variance`)."""
     width, height = (int(x) for x in scene.sensors()[0].film().crop_size())
     pixels = np.arange(width * height, dtype=np.uint32)
     sums: PassSums | None = None
@@ -194,7 +200,7 @@ def render_adaptive(scene, plan: AdaptivePlan, seed: int) -> tuple[np.ndarray, n
         running &= tiles_above(sums.error(), plan.threshold)
         pixels = tile_pixels(running, height, width)
     assert sums is not None
-    return sums.mean(), sums.samples
+    return sums.mean(), sums.samples, sums.variance()
 
 
 def render_pixel_passes(scene, pixels: np.ndarray, passes: int, pass_spp: int, seed: int, round_index: int = 0):

@@ -4,6 +4,13 @@ OIDN's `RT` filter on the HDR beauty, guided by the first-hit albedo and shading
 (the `aov` integrator wrapper renders them whenever `render.denoise` is on). It runs on an OIDN
 CPU device with a fixed thread count (DENOISE_THREADS), so the same inputs give the same bytes
 on every run and machine of the same CPU kind (tests/render/test_denoise.py checks it).
+
+A denoiser has an error of its own: it smooths away detail that looks like noise. On a frame
+already clean (split at the drops, sampled adaptively) that error is larger than the noise it
+removes (docs/rendering.md: the default shot at 160x90 split, 64 spp: RMSE 0.0017 noisy, 0.0020
+denoised; OIDN run on the 2048 spp reference itself is 0.0012 off it). Where the frame comes with
+each pixel's variance (adaptive sampling measures it), `keep_cleaner` mixes the render back in by
+the two errors, so denoising never leaves a frame worse than its render.
 """
 
 from __future__ import annotations
@@ -11,6 +18,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from scipy.ndimage import uniform_filter
 
 from ..config import InputError
 
@@ -65,11 +73,42 @@ def _check(device, doing: str) -> None:
         raise _fail(f"Open Image Denoise failed {doing}: {error}")
 
 
+# Pixels per side of the window over which `keep_cleaner` estimates the two errors: a pixel's
+# variance from a few passes is itself noisy. Measured at 160x90 (default and window_rain, 16 and
+# 64 spp, split and not): 3 to 15 within 5 % of each other where the render is clean; below 9 the
+# mix came out worse than OIDN alone on the noisiest frames (window_rain unsplit, 16 spp).
+KEEP_WINDOW = 9
+# Rec.709 luminance weights, those adaptive sampling measures its variance in (render/adaptive.py).
+_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def _color(beauty_rgb: np.ndarray) -> np.ndarray:
+    """The beauty as OIDN takes it: float32, contiguous, NaN, infinities and negatives made 0."""
+    return np.ascontiguousarray(np.maximum(np.nan_to_num(beauty_rgb, nan=0.0, posinf=0.0), 0), np.float32)
+
+
+def keep_cleaner(render: np.ndarray, denoised: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, float]:
+    """(H, W, 3) float32 mix of the render and its denoised image, and the mean weight the render
+    got. `variance` (H, W) is that of each render pixel's mean luminance. Of two estimates, one
+    unbiased with variance v and one with an error e independent of it, the mix with the least
+    mean squared error gives the first the weight e^2 / (e^2 + v); e^2 is estimated as the mean
+    (denoised - render)^2 less v (their difference holds both errors), both over KEEP_WINDOW^2
+    pixels, in luminance."""
+    r = _color(render).astype(np.float64)
+    d = denoised.astype(np.float64)
+    gap = uniform_filter(np.square((d - r) @ _LUMINANCE), KEEP_WINDOW, mode="nearest")
+    v = uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest")
+    own = np.maximum(gap - v, 0.0)
+    total = own + v
+    weight = np.divide(own, total, out=np.zeros_like(total), where=total > 0)
+    return (d + weight[..., None] * (r - d)).astype(np.float32), float(weight.mean())
+
+
 def denoise(beauty_rgb: np.ndarray, albedo: np.ndarray, normal: np.ndarray) -> np.ndarray:
     """Denoise a linear HDR beauty (H, W, 3) guided by its albedo (in [0, 1]) and shading
     normals (world space, in [-1, 1]); returns float32 (H, W, 3). Raises InputError naming
     --denoise when pyoidn is missing or OIDN fails."""
-    color = np.ascontiguousarray(np.maximum(np.nan_to_num(beauty_rgb, nan=0.0, posinf=0.0), 0), np.float32)
+    color = _color(beauty_rgb)
     if color.ndim != 3 or color.shape[-1] != 3:
         raise ValueError(f"denoise: beauty must be (H, W, 3), got {color.shape}")
     alb = np.ascontiguousarray(np.clip(np.nan_to_num(albedo), 0, 1), np.float32)

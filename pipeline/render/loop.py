@@ -306,8 +306,10 @@ class ShotRenderer:
         self.seconds = {"read frame": 0.0, "render": 0.0, "write": 0.0}
         # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
         self.pass_limit = MAX_PASS_SAMPLES
-        # With render.noise_threshold: (H, W) spp each pixel of the last frame got, and its plan.
+        # With render.noise_threshold: (H, W) spp each pixel of the last frame got, the variance
+        # of each pixel's mean luminance (the denoiser weighs it, `denoised`), and its plan.
         self.spp_map: np.ndarray | None = None
+        self.variance_map: np.ndarray | None = None
         self.adaptive_plan = None
 
     current: FrameData | None = None
@@ -407,7 +409,7 @@ class ShotRenderer:
         render = self.shot.render
         self.adaptive_plan = adaptive_plan(render.sampler, render.noise_threshold, render.min_spp, spp)
         self._spp_requested = spp
-        image, self.spp_map = render_adaptive(self.scene, self.adaptive_plan, seed)
+        image, self.spp_map, self.variance_map = render_adaptive(self.scene, self.adaptive_plan, seed)
         return image
 
     def adaptive_header(self) -> dict[str, Any]:
@@ -441,6 +443,17 @@ class ShotRenderer:
             return np.array(self.mi.render(self.scene, spp=spp, seed=seed), dtype=np.float32)
         finally:
             dr.set_thread_count(threads)
+
+    def denoised(self, image: np.ndarray, seed: int) -> tuple[np.ndarray, float | None]:
+        """((H, W, 3) float32 beauty of `image`, the frame just rendered, denoised by OIDN; the mean
+        weight the render kept, None when the frame has no variance to weigh). An adaptive frame
+        keeps its render where that is cleaner than the denoised image (denoise.keep_cleaner)."""
+        from .denoise import denoise, keep_cleaner
+
+        clean = denoise(image[..., :3], *self.denoise_guides(image, seed))
+        if self.variance_map is None:
+            return clean, None
+        return keep_cleaner(image[..., :3], clean, self.variance_map)
 
     def denoise_guides(self, image: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """(albedo, normal), each (H, W, 3) float32, of the frame the scene is at: the AOVs of

@@ -5,6 +5,7 @@ stopped early and tiles that did not on a flat lit wall."""
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import subprocess
 import sys
@@ -64,6 +65,18 @@ def test_the_error_is_the_standard_error_of_the_mean_relative_to_sqrt_luminance(
     expected = sigma / np.sqrt(8) / np.sqrt(grey)
     np.testing.assert_allclose(np.median(sums.error()), expected, rtol=0.15)
     np.testing.assert_allclose(sums.mean()[..., 0].mean(), grey, atol=3 * sigma / np.sqrt(8 * 256))
+
+
+def test_the_variance_is_that_of_each_pixels_mean_luminance():
+    rng = np.random.default_rng(2)
+    sums = PassSums.empty(8, 8, 4)
+    sigma = 0.04
+    for _ in range(32):
+        means = 0.3 + sigma * rng.standard_normal((64, 1, 1)) * np.ones((1, 1, 4))
+        sums.add(np.arange(64), means.astype(np.float32), 16)
+    # Pass means of spread sigma in every channel: luminance spread sigma too (the weights sum to 1).
+    np.testing.assert_allclose(np.median(sums.variance()), sigma**2 / 32, rtol=0.2)
+    assert sums.variance().shape == (8, 8)
 
 
 def test_tiles_above_the_threshold_and_their_pixels():
@@ -213,6 +226,28 @@ def test_an_adaptive_render_writes_the_spp_aov_and_the_header_and_any_split_is_t
     assert sum(int(c) for c in counts.values()) == 48 * 32
     plain = read_exr_header(path)
     assert plain["renderKey"] == header["renderKey"]
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pyoidn") is None, reason="pyoidn is not installed")
+def test_a_denoised_adaptive_frame_keeps_its_render_where_cleaner_the_same_bytes_however_split(
+    tmp_path, render_variant
+):
+    if not render_variant.startswith("llvm"):
+        pytest.skip("adaptive sampling needs a JIT variant")
+    shot = tmp_path / "tiny.toml"
+    shot.write_text(tiny_shot(frames=3))
+    for run, frames in (("all", "2-3"), ("one", "3")):
+        out = str(tmp_path / run)
+        assert main(["render", str(shot), "--out", out, "--frames", frames, *ADAPTIVE, "--denoise"]) == 0
+    path = tmp_path / "all" / "frames" / "tiny.0003.exr"
+    assert path.read_bytes() == (tmp_path / "one" / "frames" / "tiny.0003.exr").read_bytes()
+    data, header = read_exr(path)
+    assert 0.0 < header["denoiseRenderKept"] < 1.0 and header["denoised"].startswith("oidn ")
+    # The beauty is a mix, not the render alone (the noisy layer).
+    assert not np.array_equal(data["RGBA"][..., :3], data["noisy"])
+    assert main(["render", str(shot), "--out", str(tmp_path / "plain"), "--frames", "3", *ADAPTIVE]) == 0
+    plain = read_exr_header(tmp_path / "plain" / "frames" / "tiny.0003.exr")
+    assert "denoiseRenderKept" not in plain and plain["renderKey"] != header["renderKey"]
 
 
 def run_cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:

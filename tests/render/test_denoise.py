@@ -172,3 +172,41 @@ def test_a_missing_pyoidn_is_one_line_naming_denoise(tmp_path, tiny, render_vari
     assert err.count("\n") == 0 and "--denoise" in err and "pip install pyoidn" in err, err
     assert not list((out / "frames").glob("*.exr")) if (out / "frames").exists() else True
     monkeypatch.setattr(dn, "_device", None)
+
+
+# --- keeping the render where it is cleaner (adaptive frames: denoise.keep_cleaner) ---------------
+
+
+def test_keep_cleaner_weighs_the_render_by_the_two_errors():
+    from pipeline.render.denoise import keep_cleaner
+
+    rng = np.random.default_rng(4)
+    truth = 0.2 + 0.1 * np.sin(np.arange(64) / 3.0)[None, :, None] * np.ones((48, 64, 3))
+    # A render with a known noise, and a "denoised" image with an error of its own (detail smoothed
+    # away: a fixed offset pattern), clean in the left half, noisy in the right.
+    sigma = np.where(np.arange(64) < 32, 0.002, 0.05)[None, :] * np.ones((48, 64))
+    render = truth + sigma[..., None] * rng.standard_normal((48, 64, 1))
+    smoothed = truth + 0.01 * np.cos(np.arange(48) / 2.0)[:, None, None]
+    mixed, kept = keep_cleaner(render, smoothed, sigma**2)
+    error = lambda x, cols: float(np.sqrt(np.mean((x[:, cols] - truth[:, cols]) ** 2)))  # noqa: E731
+    clean, noisy = slice(4, 28), slice(36, 60)  # away from where the window straddles the two halves
+    # Where the render is cleaner than the denoiser's error it is kept, where noisier the denoised image.
+    assert error(mixed, clean) < 1.2 * error(render, clean) < error(smoothed, clean)
+    # (within 1.3x of it: the window's estimate of the two errors is itself noisy; measured 1.10-1.21x)
+    assert error(mixed, noisy) < 1.3 * error(smoothed, noisy) < error(render, noisy)
+    assert 0.3 < kept < 0.7 and mixed.dtype == np.float32
+
+
+def test_keep_cleaner_keeps_a_noiseless_render_and_changes_nothing_where_both_agree():
+    from pipeline.render.denoise import keep_cleaner
+
+    image = np.full((12, 16, 3), 0.3, np.float32)
+    other = image + np.float32(0.05)
+    mixed, kept = keep_cleaner(image, other, np.zeros((12, 16)))
+    assert np.array_equal(mixed, image) and kept == 1.0
+    mixed, kept = keep_cleaner(image, image, np.zeros((12, 16)))
+    assert np.array_equal(mixed, image) and kept == 0.0
+    # NaN and negative render pixels count as 0, as they go into the denoiser.
+    bad = image.copy()
+    bad[0, 0] = np.nan
+    assert np.isfinite(keep_cleaner(bad, image, np.zeros((12, 16)))[0]).all()

@@ -45,6 +45,8 @@ class FrameContext:
     """The shot's render plan (pool size, tessellation), the same for every frame and batch."""
     _denoised: np.ndarray | None = field(default=None, repr=False)
     _primary: Any = field(default=None, repr=False)
+    render_kept: float | None = None
+    """The mean weight `denoised()` gave the render over OIDN's image (None: OIDN's alone)."""
     denoise_seconds: float = 0.0
     """Time spent in `denoised()` (guides and OIDN), 0 when nothing asked for it."""
 
@@ -55,13 +57,11 @@ class FrameContext:
         return self.image[..., aov_slices()[name]]
 
     def denoised(self) -> np.ndarray:
-        """(H, W, 3) float32: the beauty denoised by OIDN (guided by albedo and normals), computed once."""
+        """(H, W, 3) float32: the beauty denoised by OIDN (guided by albedo and normals; an adaptive
+        frame keeps its render where that is cleaner, `ShotRenderer.denoised`), computed once."""
         if self._denoised is None:
-            from ..denoise import denoise
-
             start = time.perf_counter()
-            albedo, normal = self.renderer.denoise_guides(self.image, self.seed)
-            self._denoised = denoise(self.image[..., :3], albedo, normal)
+            self._denoised, self.render_kept = self.renderer.denoised(self.image, self.seed)
             self.denoise_seconds += time.perf_counter() - start
         return self._denoised
 

@@ -47,7 +47,10 @@ class Beauty(Output):
             return {}
         if self._denoiser is None:
             self.prepare(ctx.shot)
-        return {"denoised": self._denoiser}
+        header: dict[str, Any] = {"denoised": self._denoiser}
+        if ctx.render_kept is not None:  # an adaptive frame: how much of its render it kept
+            header["denoiseRenderKept"] = round(ctx.render_kept, 4)
+        return header
 
 
 OUTPUTS = (Beauty(),)
