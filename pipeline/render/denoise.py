@@ -10,7 +10,8 @@ already clean (split at the drops, sampled adaptively) that error is larger than
 removes (docs/rendering.md: the default shot at 160x90 split, 64 spp: RMSE 0.0017 noisy, 0.0020
 denoised; OIDN run on the 2048 spp reference itself is 0.0012 off it). Where the frame comes with
 each pixel's variance (adaptive sampling measures it), `keep_cleaner` mixes the render back in by
-the two errors, so denoising never leaves a frame worse than its render.
+the two errors: a clean frame keeps its detail, a noisy one takes the denoised image (measured on
+the default shot at 160x90, split, threshold 0.02: 0.0021 noisy, 0.0024 denoised before, 0.0022 now).
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ import numpy as np
 from scipy.ndimage import uniform_filter
 
 from ..config import InputError
+from .adaptive import LUMINANCE
 
 # OIDN's CPU device threads. Fixed, so a denoised frame never depends on the machine's core
 # count (measured: 1, 2 and the default thread count gave identical bytes with OIDN 2.5.1 here,
@@ -75,11 +77,10 @@ def _check(device, doing: str) -> None:
 
 # Pixels per side of the window over which `keep_cleaner` estimates the two errors: a pixel's
 # variance from a few passes is itself noisy. Measured at 160x90 (default and window_rain, 16 and
-# 64 spp, split and not): 3 to 15 within 5 % of each other where the render is clean; below 9 the
-# mix came out worse than OIDN alone on the noisiest frames (window_rain unsplit, 16 spp).
+# 64 spp, split and not, each pixel's variance from two halves of the frame): 3 to 15 within 5 % of
+# each other where the render is clean; below 9 the mix came out worse than OIDN alone on the
+# noisiest frames (window_rain unsplit, 16 spp).
 KEEP_WINDOW = 9
-# Rec.709 luminance weights, those adaptive sampling measures its variance in (render/adaptive.py).
-_LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 def _color(beauty_rgb: np.ndarray) -> np.ndarray:
@@ -96,7 +97,7 @@ def keep_cleaner(render: np.ndarray, denoised: np.ndarray, variance: np.ndarray)
     pixels, in luminance."""
     r = _color(render).astype(np.float64)
     d = denoised.astype(np.float64)
-    gap = uniform_filter(np.square((d - r) @ _LUMINANCE), KEEP_WINDOW, mode="nearest")
+    gap = uniform_filter(np.square((d - r) @ LUMINANCE), KEEP_WINDOW, mode="nearest")
     v = uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest")
     own = np.maximum(gap - v, 0.0)
     total = own + v
