@@ -343,8 +343,9 @@ class RenderSection(_Section):
     the planar depth Z (distance along the camera's view axis)."""
     denoise: bool = False
     """Denoise each frame with Intel Open Image Denoise (albedo and normal AOVs as guides); the
-    noisy beauty stays in the EXR as the layer `noisy`. With noise_threshold, each pixel keeps
-    its render where the noise its passes measured is below the denoiser's own error (the header's
+    noisy beauty stays in the EXR as the layer `noisy`. A frame of more than 64 spp then renders
+    in passes of 64 (with noise_threshold, in its rounds' passes), and each pixel keeps its render
+    where the noise its passes measured is below the denoiser's own error (the header's
     `denoiseRenderKept`: the mean weight the render got)."""
     droplet_geometry: Literal["auto", "caps", "spheres", "mesh"] = "auto"
     """Droplet pool: `caps`, one merged mesh of smooth caps shaped by the simulation (lengthened
@@ -737,7 +738,7 @@ class Shot(_Section):
                 del data["render"][key]
         if self.render.noise_threshold is None:  # min_spp is read only by adaptive sampling
             del data["render"]["noise_threshold"], data["render"]["min_spp"]
-        elif self.render.denoise:  # its denoised frame keeps the render where cleaner (render/denoise.py)
+        if self.render.denoise:  # a frame of several passes keeps its render where cleaner (render/denoise.py)
             data["denoise_keeps_render"] = 1
         if self.render.splits:  # its branches draw their samples in another order than at first
             data["split_version"] = SPLIT_VERSION

@@ -43,6 +43,7 @@ from ..io.simframes import (
     read_trail,
     read_wipers,
 )
+from .adaptive import PassSums
 from .channels import GUIDES, aov_list, aov_slices, tensor_channels
 from .outputs import PREVIEW, FrameContext, enabled_outputs, finishers
 from .plan import RenderPlan, render_plan
@@ -198,6 +199,13 @@ CUDA_PASS_SPP = 64
 # frame number a shot may have (config: frames <= 100 000), so no two (frame, pass) pairs share
 # a seed (Mitsuba combines the seed with each lane's index into that lane's random stream).
 PASS_SEED_STRIDE = 2**17
+# With render.denoise, the largest pass of a frame of fixed spp: a frame of more renders in passes
+# of this many (each a stratified set of the sampler; `multijitter`'s 8 x 8), and the spread of
+# their means tells the denoiser each pixel's noise (denoise.keep_cleaner). Measured at 160x90,
+# 256 spp with splitting: four sets of 64 against one of 256, RMSE 0.00087 against 0.00086 on the
+# default shot, 0.00156 against 0.00144 on window_rain; denoised, 0.0010 against 0.0015 and 0.0017
+# against 0.0032 (docs/rendering.md).
+DENOISE_PASS_SPP = 64
 # Samples per pixel of the denoiser's albedo and normal guides when render.aovs is off (at most
 # the frame's spp): they vary only across edges, so a few samples antialias them.
 GUIDE_SPP = 8
@@ -306,9 +314,11 @@ class ShotRenderer:
         self.seconds = {"read frame": 0.0, "render": 0.0, "write": 0.0}
         # Samples per `mi.render` pass (MAX_PASS_SAMPLES; tests lower it to see frames split).
         self.pass_limit = MAX_PASS_SAMPLES
-        # With render.noise_threshold: (H, W) spp each pixel of the last frame got, the variance
-        # of each pixel's mean luminance (the denoiser weighs it, `denoised`), and its plan.
+        # With render.noise_threshold: (H, W) spp each pixel of the last frame got, and its plan.
         self.spp_map: np.ndarray | None = None
+        # (H, W) variance of each pixel's mean luminance in the last frame, from the spread of its
+        # passes (adaptive, or several passes of fixed spp); None after a frame of one pass. The
+        # denoiser weighs it (`denoised`).
         self.variance_map: np.ndarray | None = None
         self.adaptive_plan = None
 
@@ -384,16 +394,22 @@ class ShotRenderer:
             passes = [spp]
         else:  # each pass a power of two the sampler takes as it is (render/samplers.py)
             top = CUDA_PASS_SPP if self.variant.startswith("cuda") else LLVM_BLOCK_LANES
+            if self.shot.render.denoise:  # a frame of more spp renders in several sets: their spread
+                top = min(top, DENOISE_PASS_SPP)  # is its noise, which the denoiser weighs (`denoised`)
             passes = sampler_passes(sampler, pixels, spp, self.pass_limit, top)
         if len(passes) > 1 and not (0 <= seed < PASS_SEED_STRIDE and len(passes) <= 2**32 // PASS_SEED_STRIDE):
             raise ValueError(f"seed {seed} with {len(passes)} passes: pass seeds would overlap another frame's")
+        self.variance_map = None
         if len(passes) == 1:  # one pass: the film's own average, bit for bit
             return self._render_pass(pixels, passes[0], seed)
-        total = None
+        sums = None
         for index, n in enumerate(passes):
-            image = self._render_pass(pixels, n, pass_seed(seed, index)).astype(np.float64) * n
-            total = image if total is None else total + image
-        return (total / sum(passes)).astype(np.float32)
+            image = self._render_pass(pixels, n, pass_seed(seed, index))
+            if sums is None:
+                sums = PassSums.empty(*image.shape)
+            sums.add(np.arange(pixels), image.reshape(pixels, 1, -1), n)
+        self.variance_map = sums.variance()
+        return sums.mean()
 
     def _render_adaptive(self, spp: int, seed: int) -> np.ndarray:
         """render.noise_threshold: samples where the noise is (render/adaptive.py), at most `spp`."""
@@ -446,8 +462,9 @@ class ShotRenderer:
 
     def denoised(self, image: np.ndarray, seed: int) -> tuple[np.ndarray, float | None]:
         """((H, W, 3) float32 beauty of `image`, the frame just rendered, denoised by OIDN; the mean
-        weight the render kept, None when the frame has no variance to weigh). An adaptive frame
-        keeps its render where that is cleaner than the denoised image (denoise.keep_cleaner)."""
+        weight the render kept, None when the frame has no variance to weigh). A frame rendered in
+        several passes (adaptive, or more than DENOISE_PASS_SPP) keeps its render where that is
+        cleaner than the denoised image (denoise.keep_cleaner)."""
         from .denoise import denoise, keep_cleaner
 
         clean = denoise(image[..., :3], *self.denoise_guides(image, seed))

@@ -210,3 +210,41 @@ def test_keep_cleaner_keeps_a_noiseless_render_and_changes_nothing_where_both_ag
     bad = image.copy()
     bad[0, 0] = np.nan
     assert np.isfinite(keep_cleaner(bad, image, np.zeros((12, 16)))[0]).all()
+
+
+@needs_oidn
+def test_a_denoised_frame_of_more_than_64_spp_renders_in_sets_of_64_and_keeps_its_render_where_cleaner(
+    tmp_path, tiny, render_variant
+):
+    """Its sets' spread is each pixel's noise (loop.DENOISE_PASS_SPP): at 128 spp multijitter's own
+    passes (64 + 64), so the noisy layer is still the frame a render without --denoise writes."""
+    shot, sim = tiny
+    assert render(shot, sim, tmp_path / "dn", "--spp", "128", "--denoise") == 0
+    assert render(shot, sim, tmp_path / "plain", "--spp", "128") == 0
+    data, header = read_exr(frame(tmp_path / "dn"))
+    assert data["noisy"].tobytes() == read_exr(frame(tmp_path / "plain"))[0]["RGBA"][..., :3].tobytes()
+    assert 0.0 < header["denoiseRenderKept"] < 1.0
+    assert not np.array_equal(data["RGBA"][..., :3], data["noisy"])
+    # A frame of one set (64 spp and less) is OIDN's alone.
+    assert render(shot, sim, tmp_path / "one", "--spp", "64", "--denoise") == 0
+    assert "denoiseRenderKept" not in read_exr_header(frame(tmp_path / "one"))
+
+
+@needs_oidn
+@pytest.mark.slow
+def test_keeping_the_render_where_cleaner_beats_oidn_alone_on_a_clean_frame(tmp_path, tiny, render_variant):
+    """At 256 spp the frame is cleaner than OIDN's own error: the mix lies closer to a 2048 spp
+    reference than OIDN's image of the same frame (from the same guides, the AOVs)."""
+    from pipeline.render.denoise import denoise
+
+    shot, sim = tiny
+    shot.write_text(TINY + "[render]\naovs = true\n")
+    assert render(shot, sim, tmp_path / "ref", "--spp", "2048") == 0
+    assert render(shot, sim, tmp_path / "dn", "--spp", "256", "--denoise") == 0
+    reference = read_exr(frame(tmp_path / "ref"))[0]["RGBA"][..., :3]
+    data, header = read_exr(frame(tmp_path / "dn"))
+    normal = np.stack([data[f"N.{axis}"] for axis in "XYZ"], axis=-1)
+    alone = denoise(data["noisy"], data["albedo"], normal)
+    mixed, noisy = rmse(data["RGBA"][..., :3], reference), rmse(data["noisy"], reference)
+    print(f"RMSE against 2048 spp: noisy {noisy:.5f}, OIDN alone {rmse(alone, reference):.5f}, mixed {mixed:.5f}")
+    assert mixed < 0.9 * rmse(alone, reference)
