@@ -250,6 +250,7 @@ def _ready_renderer(shot, sim: ShotPaths, frame: int, variant: str):
     """A renderer at `frame` with its kernels compiled (untimed), which then stays at that frame."""
     from ..render.loop import ShotRenderer
 
+    # Denoised as a user's render is: a frame of more than 64 spp in sets of 64 (loop.DENOISE_PASS_SPP).
     renderer = ShotRenderer(shot.with_overrides("render", denoise=True), sim, [frame], variant)
     renderer.render_frame(frame, spp=4, seed=frame)
     renderer.denoise_guides(renderer.render_frame(frame, spp=4), frame)

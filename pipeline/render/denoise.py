@@ -9,7 +9,8 @@ A denoiser has an error of its own: it smooths away detail that looks like noise
 already clean (split at the drops, sampled adaptively) that error is larger than the noise it
 removes (docs/rendering.md: the default shot at 160x90 split, 64 spp: RMSE 0.0017 noisy, 0.0020
 denoised; OIDN run on the 2048 spp reference itself is 0.0012 off it). Where the frame comes with
-each pixel's variance (adaptive sampling measures it), `keep_cleaner` mixes the render back in by
+each pixel's variance (the spread of its passes: an adaptive frame's, or a frame of more than 64
+spp, rendered in sets of 64 when denoised), `keep_cleaner` mixes the render back in by
 the two errors: a clean frame keeps its detail, a noisy one takes the denoised image (measured on
 the default shot at 160x90, split, threshold 0.02: 0.0021 noisy, 0.0024 denoised before, 0.0022 now).
 """

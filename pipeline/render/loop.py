@@ -390,7 +390,8 @@ class ShotRenderer:
         film = self.scene.sensors()[0].film()
         pixels = int(np.prod(film.crop_size()))
         sampler = self.shot.render.sampler
-        if not dr.is_jit_v(self.mi.Float) and sampler == "independent":  # scalar: no wavefront limit
+        if not dr.is_jit_v(self.mi.Float) and sampler == "independent" and not self.shot.render.denoise:
+            # scalar: no wavefront limit
             passes = [spp]
         else:  # each pass a power of two the sampler takes as it is (render/samplers.py)
             top = CUDA_PASS_SPP if self.variant.startswith("cuda") else LLVM_BLOCK_LANES
