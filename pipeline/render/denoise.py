@@ -10,9 +10,10 @@ already clean (split at the drops, sampled adaptively) that error is larger than
 removes (docs/rendering.md: the default shot at 160x90 split, 64 spp: RMSE 0.0017 noisy, 0.0020
 denoised; OIDN run on the 2048 spp reference itself is 0.0012 off it). Where the frame comes with
 each pixel's variance (the spread of its passes: an adaptive frame's, or a frame of more than 64
-spp, rendered in sets of 64 when denoised), `keep_cleaner` mixes the render back in by
-the two errors: a clean frame keeps its detail, a noisy one takes the denoised image (measured on
-the default shot at 160x90, split, threshold 0.02: 0.0021 noisy, 0.0024 denoised before, 0.0022 now).
+spp, rendered in sets of 64 when denoised), `keep_cleaner` mixes the render back in where the
+denoiser changed it by more than the noise it took off (`noise_passed` measures how much of the
+noise it leaves: on clean frames nearly all): a clean frame keeps its detail, a noisy one takes
+the denoised image.
 """
 
 from __future__ import annotations
@@ -76,12 +77,23 @@ def _check(device, doing: str) -> None:
         raise _fail(f"Open Image Denoise failed {doing}: {error}")
 
 
-# Pixels per side of the window over which `keep_cleaner` estimates the two errors: a pixel's
-# variance from a few passes is itself noisy. Measured at 160x90 (default and window_rain, 16 and
-# 64 spp, split and not, each pixel's variance from two halves of the frame): 3 to 15 within 5 % of
-# each other where the render is clean; below 9 the mix came out worse than OIDN alone on the
-# noisiest frames (window_rain unsplit, 16 spp).
+# Pixels per side of the window over which `keep_cleaner` estimates its terms: a pixel's variance
+# from a few passes is itself noisy. Measured at 160x90 (default and window_rain, 16 and 64 spp,
+# split and not, each pixel's variance from two halves of the frame): 3 to 15 within 5 % of each
+# other where the render is clean; below 9 the mix came out worse than OIDN alone on the noisiest
+# frames (window_rain unsplit, 16 spp).
 KEEP_WINDOW = 9
+# The probe that measures how much of a pixel's noise the denoiser passes through: each pixel
+# moved by this fraction of its noise's standard deviation, up or down at random (fixed seed).
+# Measured at 160x90, 128 and 256 spp (both shots, split and not): 0.3 and 1.0 within 2 % of each
+# other, 0.3 the better on window_rain; 3.0 leaves out more of what OIDN passes (its J lower).
+PROBE_SCALE = 0.3
+PROBE_SEED = 20261221
+# The fewest samples of a pixel whose measured variance the mix trusts: two sets of 64. With sets
+# of 16 a rare bright path (a drop's reflection) is missed by both sets of a pixel about half the
+# time, the pixel then looks clean while it is not: at 32 spp (two sets of 16) the default shot's
+# unsplit frame mixed came out 0.0046 against 0.0041 by OIDN alone (160x90).
+KEEP_MIN_SPP = 128
 
 
 def _color(beauty_rgb: np.ndarray) -> np.ndarray:
@@ -89,21 +101,45 @@ def _color(beauty_rgb: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.maximum(np.nan_to_num(beauty_rgb, nan=0.0, posinf=0.0), 0), np.float32)
 
 
-def keep_cleaner(render: np.ndarray, denoised: np.ndarray, variance: np.ndarray) -> tuple[np.ndarray, float]:
-    """(H, W, 3) float32 mix of the render and its denoised image, and the mean weight the render
-    got. `variance` (H, W) is that of each render pixel's mean luminance. Of two estimates, one
-    unbiased with variance v and one with an error e independent of it, the mix with the least
-    mean squared error gives the first the weight e^2 / (e^2 + v); e^2 is estimated as the mean
-    (denoised - render)^2 less v (their difference holds both errors), both over KEEP_WINDOW^2
+def keep_cleaner(
+    render: np.ndarray, denoised: np.ndarray, variance: np.ndarray, passed: np.ndarray | float = 0.0,
+    trusted: np.ndarray | bool = True,
+) -> tuple[np.ndarray, float]:
+    """(H, W, 3) float32 mix d + w (r - d) of the render r and its denoised image d, and the mean
+    weight w the render got. `variance` (H, W) is v, that of each render pixel's mean luminance;
+    `passed` (H, W) the share J of its noise the denoiser passes through (dd/dr, `noise_passed`);
+    `trusted` (H, W) where v is (KEEP_MIN_SPP): elsewhere w = 0, the denoised image.
+    The mix with the least expected squared error has w = E[(d - t)(d - r)] / E[(d - r)^2] (t the
+    true image), and E[(d - t)(d - r)] = E[(d - r)^2] - v (1 - J) (Stein's lemma: the noise's
+    covariance with d is v J), so w = 1 - v (1 - J) / E[(d - r)^2]: the render is kept where the
+    denoiser changed it by more than the noise it took off. Each term is a mean over KEEP_WINDOW^2
     pixels, in luminance."""
     r = _color(render).astype(np.float64)
     d = denoised.astype(np.float64)
     gap = uniform_filter(np.square((d - r) @ LUMINANCE), KEEP_WINDOW, mode="nearest")
-    v = uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest")
-    own = np.maximum(gap - v, 0.0)
-    total = own + v
-    weight = np.divide(own, total, out=np.zeros_like(total), where=total > 0)
+    v = np.maximum(uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest"), 0.0)
+    taken = v * (1.0 - np.clip(passed, 0.0, 1.0))
+    weight = np.clip(1.0 - np.divide(taken, gap, out=np.ones_like(gap), where=gap > 0), 0.0, 1.0)
+    weight = np.where(trusted, weight, 0.0)
     return (d + weight[..., None] * (r - d)).astype(np.float32), float(weight.mean())
+
+
+def noise_passed(render: np.ndarray, denoised: np.ndarray, variance: np.ndarray, denoiser) -> np.ndarray:
+    """(H, W) the share of each pixel's noise that `denoiser` (an image -> image function) leaves
+    in its output, its derivative dd/dr at the pixel: the render moved by +-PROBE_SCALE of each
+    pixel's noise (grey, the sign random), denoised again, the change in luminance over the move,
+    times the sign, averaged over KEEP_WINDOW^2 pixels (Monte Carlo SURE: the signs of other
+    pixels average out)."""
+    r = _color(render).astype(np.float64)
+    sign = np.random.default_rng(PROBE_SEED).choice([-1.0, 1.0], size=r.shape[:2])
+    v = np.maximum(uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest"), 0.0)
+    # A pixel with (almost) no noise still moves by a thousandth of its value: its J then hardly
+    # counts (taken = v (1 - J)), and it must not blow up its neighbours' window mean.
+    floor = 1e-3 * np.maximum(r @ LUMINANCE, 1e-2)
+    step = PROBE_SCALE * np.maximum(np.sqrt(v), floor)
+    moved = np.asarray(denoiser(np.maximum(r + (sign * step)[..., None], 0.0)), np.float64)
+    change = (moved - np.asarray(denoised, np.float64)) @ LUMINANCE
+    return uniform_filter(sign * change / step, KEEP_WINDOW, mode="nearest")
 
 
 def denoise(beauty_rgb: np.ndarray, albedo: np.ndarray, normal: np.ndarray) -> np.ndarray:

@@ -320,6 +320,8 @@ class ShotRenderer:
         # passes (adaptive, or several passes of fixed spp); None after a frame of one pass. The
         # denoiser weighs it (`denoised`).
         self.variance_map: np.ndarray | None = None
+        # The last frame's spp: (H, W) adaptive, a 0-d array of fixed spp otherwise.
+        self.frame_spp: np.ndarray = np.asarray(0)
         self.adaptive_plan = None
 
     current: FrameData | None = None
@@ -401,6 +403,7 @@ class ShotRenderer:
         if len(passes) > 1 and not (0 <= seed < PASS_SEED_STRIDE and len(passes) <= 2**32 // PASS_SEED_STRIDE):
             raise ValueError(f"seed {seed} with {len(passes)} passes: pass seeds would overlap another frame's")
         self.variance_map = None
+        self.frame_spp = np.asarray(sum(passes))
         if len(passes) == 1:  # one pass: the film's own average, bit for bit
             return self._render_pass(pixels, passes[0], seed)
         sums = None
@@ -427,6 +430,7 @@ class ShotRenderer:
         self.adaptive_plan = adaptive_plan(render.sampler, render.noise_threshold, render.min_spp, spp)
         self._spp_requested = spp
         image, self.spp_map, self.variance_map = render_adaptive(self.scene, self.adaptive_plan, seed)
+        self.frame_spp = self.spp_map
         return image
 
     def adaptive_header(self) -> dict[str, Any]:
@@ -465,13 +469,16 @@ class ShotRenderer:
         """((H, W, 3) float32 beauty of `image`, the frame just rendered, denoised by OIDN; the mean
         weight the render kept, None when the frame has no variance to weigh). A frame rendered in
         several passes (adaptive, or more than DENOISE_PASS_SPP) keeps its render where that is
-        cleaner than the denoised image (denoise.keep_cleaner)."""
-        from .denoise import denoise, keep_cleaner
+        cleaner than the denoised image (denoise.keep_cleaner), in its pixels of KEEP_MIN_SPP and more."""
+        from .denoise import KEEP_MIN_SPP, denoise, keep_cleaner, noise_passed
 
-        clean = denoise(image[..., :3], *self.denoise_guides(image, seed))
-        if self.variance_map is None:
+        guides = self.denoise_guides(image, seed)
+        clean = denoise(image[..., :3], *guides)
+        trusted = self.frame_spp >= KEEP_MIN_SPP
+        if self.variance_map is None or not np.any(trusted):
             return clean, None
-        return keep_cleaner(image[..., :3], clean, self.variance_map)
+        passed = noise_passed(image[..., :3], clean, self.variance_map, lambda moved: denoise(moved, *guides))
+        return keep_cleaner(image[..., :3], clean, self.variance_map, passed, trusted)
 
     def denoise_guides(self, image: np.ndarray, seed: int) -> tuple[np.ndarray, np.ndarray]:
         """(albedo, normal), each (H, W, 3) float32, of the frame the scene is at: the AOVs of

@@ -236,16 +236,18 @@ def test_a_denoised_adaptive_frame_keeps_its_render_where_cleaner_the_same_bytes
         pytest.skip("adaptive sampling needs a JIT variant")
     shot = tmp_path / "tiny.toml"
     shot.write_text(tiny_shot(frames=3))
+    # Its tiles that sample on reach 128 spp and more (denoise.KEEP_MIN_SPP): there the render is weighed.
+    adaptive = ["--resolution", "48x32", "--spp", "512", "--noise-threshold", "0.01", "--min-spp", "32"]
     for run, frames in (("all", "2-3"), ("one", "3")):
         out = str(tmp_path / run)
-        assert main(["render", str(shot), "--out", out, "--frames", frames, *ADAPTIVE, "--denoise"]) == 0
+        assert main(["render", str(shot), "--out", out, "--frames", frames, *adaptive, "--denoise"]) == 0
     path = tmp_path / "all" / "frames" / "tiny.0003.exr"
     assert path.read_bytes() == (tmp_path / "one" / "frames" / "tiny.0003.exr").read_bytes()
     data, header = read_exr(path)
     assert 0.0 < header["denoiseRenderKept"] < 1.0 and header["denoised"].startswith("oidn ")
     # The beauty is a mix, not the render alone (the noisy layer).
     assert not np.array_equal(data["RGBA"][..., :3], data["noisy"])
-    assert main(["render", str(shot), "--out", str(tmp_path / "plain"), "--frames", "3", *ADAPTIVE]) == 0
+    assert main(["render", str(shot), "--out", str(tmp_path / "plain"), "--frames", "3", *adaptive]) == 0
     plain = read_exr_header(tmp_path / "plain" / "frames" / "tiny.0003.exr")
     assert "denoiseRenderKept" not in plain and plain["renderKey"] != header["renderKey"]
 

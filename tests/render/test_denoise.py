@@ -206,6 +206,12 @@ def test_keep_cleaner_keeps_a_noiseless_render_and_changes_nothing_where_both_ag
     assert np.array_equal(mixed, image) and kept == 1.0
     mixed, kept = keep_cleaner(image, image, np.zeros((12, 16)))
     assert np.array_equal(mixed, image) and kept == 0.0
+    # Where the variance is not trusted (too few samples: KEEP_MIN_SPP) the denoised image stands.
+    half = np.zeros((12, 16), bool)
+    half[:, :8] = True
+    mixed, kept = keep_cleaner(image, other, np.zeros((12, 16)), trusted=half)
+    assert np.array_equal(mixed[:, :8], image[:, :8]) and np.array_equal(mixed[:, 8:], other[:, 8:])
+    assert kept == 0.5
     # NaN and negative render pixels count as 0, as they go into the denoiser.
     bad = image.copy()
     bad[0, 0] = np.nan
@@ -248,3 +254,22 @@ def test_keeping_the_render_where_cleaner_beats_oidn_alone_on_a_clean_frame(tmp_
     mixed, noisy = rmse(data["RGBA"][..., :3], reference), rmse(data["noisy"], reference)
     print(f"RMSE against 2048 spp: noisy {noisy:.5f}, OIDN alone {rmse(alone, reference):.5f}, mixed {mixed:.5f}")
     assert mixed < 0.9 * rmse(alone, reference)
+
+
+def test_noise_passed_is_the_share_of_the_noise_a_denoiser_leaves():
+    from pipeline.render.denoise import keep_cleaner, noise_passed
+
+    rng = np.random.default_rng(5)
+    render = (0.2 + 0.02 * rng.standard_normal((40, 48, 1))) * np.ones((1, 1, 3))
+    variance = np.full((40, 48), 0.02**2)
+    for share in (0.0, 0.4, 1.0):  # a linear denoiser: d = share * r + (1 - share) * 0.2
+        denoiser = lambda image, a=share: a * image + (1 - a) * 0.2  # noqa: E731
+        passed = noise_passed(render, denoiser(render), variance, denoiser)
+        np.testing.assert_allclose(passed, share, atol=1e-6)
+    # A denoiser that passes all the noise through and changes nothing else: the render is kept whole.
+    smoothed = render + 0.001
+    _, kept = keep_cleaner(render, smoothed, variance, passed=1.0)
+    assert kept == 1.0
+    # One that takes all the noise off and adds no error of its own: its image is kept.
+    _, kept = keep_cleaner(render, np.full_like(render, 0.2), variance, passed=0.0)
+    assert kept < 0.15
