@@ -344,9 +344,9 @@ class RenderSection(_Section):
     denoise: bool = False
     """Denoise each frame with Intel Open Image Denoise (albedo and normal AOVs as guides); the
     noisy beauty stays in the EXR as the layer `noisy`. A frame of more than 64 spp then renders
-    in passes of 64 (with noise_threshold, in its rounds' passes), and each pixel keeps its render
-    where the noise its passes measured is below the denoiser's own error (the header's
-    `denoiseRenderKept`: the mean weight the render got)."""
+    in passes of 64 (with noise_threshold, in its rounds' passes), and each pixel of 128 spp and
+    more keeps its render where the noise its passes measured is below the error the denoiser adds
+    (docs/rendering.md; the header's `denoiseRenderKept`: the mean weight the render got)."""
     droplet_geometry: Literal["auto", "caps", "spheres", "mesh"] = "auto"
     """Droplet pool: `caps`, one merged mesh of smooth caps shaped by the simulation (lengthened
     along the heading, narrower rear, volume kept; round without shape state); analytic, round
