@@ -89,10 +89,13 @@ KEEP_WINDOW = 9
 # other, 0.3 the better on window_rain; 3.0 leaves out more of what OIDN passes (its J lower).
 PROBE_SCALE = 0.3
 PROBE_SEED = 20261221
-# The fewest samples of a pixel whose measured variance the mix trusts: two sets of 64. With sets
-# of 16 a rare bright path (a drop's reflection) is missed by both sets of a pixel about half the
-# time, the pixel then looks clean while it is not: at 32 spp (two sets of 16) the default shot's
-# unsplit frame mixed came out 0.0046 against 0.0041 by OIDN alone (160x90).
+# The fewest samples of a pixel whose measured variance the mix trusts when camera paths do not
+# split (render.split): two sets of 64. Unsplit, a drop's reflection is reached by one sample in
+# twelve, and with sets of 16 both sets of a pixel often miss it: the pixel looks clean while it is
+# not (at 32 spp, two sets of 16, the default shot's unsplit frame mixed came out 0.0046 against
+# 0.0041 by OIDN alone, 160x90). Split, no such rare choice is left, and the mix measured at or
+# below both at 32 spp (default 0.00246 against 0.00246 and 0.00268, window_rain 0.00465 against
+# 0.00500 and 0.00577), so there every pixel's variance is trusted.
 KEEP_MIN_SPP = 128
 
 

@@ -469,12 +469,13 @@ class ShotRenderer:
         """((H, W, 3) float32 beauty of `image`, the frame just rendered, denoised by OIDN; the mean
         weight the render kept, None when the frame has no variance to weigh). A frame rendered in
         several passes (adaptive, or more than DENOISE_PASS_SPP) keeps its render where that is
-        cleaner than the denoised image (denoise.keep_cleaner), in its pixels of KEEP_MIN_SPP and more."""
+        cleaner than the denoised image (denoise.keep_cleaner): everywhere when its camera paths split,
+        else in its pixels of KEEP_MIN_SPP and more."""
         from .denoise import KEEP_MIN_SPP, denoise, keep_cleaner, noise_passed
 
         guides = self.denoise_guides(image, seed)
         clean = denoise(image[..., :3], *guides)
-        trusted = self.frame_spp >= KEEP_MIN_SPP
+        trusted = (self.frame_spp >= KEEP_MIN_SPP) | self.shot.render.splits
         if self.variance_map is None or not np.any(trusted):
             return clean, None
         passed = noise_passed(image[..., :3], clean, self.variance_map, lambda moved: denoise(moved, *guides))
