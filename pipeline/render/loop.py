@@ -203,8 +203,8 @@ PASS_SEED_STRIDE = 2**17
 # of this many (each a stratified set of the sampler; `multijitter`'s 8 x 8), and the spread of
 # their means tells the denoiser each pixel's noise (denoise.keep_cleaner). Measured at 160x90,
 # 256 spp with splitting: four sets of 64 against one of 256, RMSE 0.00087 against 0.00086 on the
-# default shot, 0.00156 against 0.00144 on window_rain; denoised, 0.0010 against 0.0015 and 0.0017
-# against 0.0032 (docs/rendering.md).
+# default shot, 0.00156 against 0.00144 on window_rain; denoised, 0.00083 against 0.00145 by OIDN
+# alone and 0.00154 against 0.00316 (docs/rendering.md).
 DENOISE_PASS_SPP = 64
 # Samples per pixel of the denoiser's albedo and normal guides when render.aovs is off (at most
 # the frame's spp): they vary only across edges, so a few samples antialias them.
