@@ -444,14 +444,14 @@ def test_a_mesh_renders_as_its_own_triangles(render_variant):
     import mitsuba as mi
 
     from pipeline.render.frame import frame_data
-    from pipeline.render.scene import SURFACE_ID, scene_dict
+    from pipeline.render.scene import SURFACE_ID, load_scene, scene_dict
     from pipeline.testing.refcases import place_droplets
 
     shot = bonnet_shot(render={"resolution": [64, 36]})
     surface = build_surface(shot.surface)
     table = place_droplets(shot, np.array([[0.5, 0.5]]), np.array([0.004]))
     frame = frame_data(shot, surface, table, np.zeros((64, 64), np.float32))
-    scene = mi.load_dict(scene_dict(shot, surface.maps(), frame, 1, aovs=False))
+    scene = load_scene(scene_dict(shot, surface.maps(), frame, 1, aovs=False))
     positions = np.asarray(mi.traverse(scene)[f"{SURFACE_ID}.vertex_positions"]).reshape(-1, 3)
     assert np.allclose(positions, surface_kind(shot.surface).triangles()[0], atol=1e-6)
     image = np.asarray(mi.render(scene, spp=4, seed=1))

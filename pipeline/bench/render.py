@@ -91,12 +91,12 @@ def _caps_plan(tess) -> dict | None:
 def _scaled_frames(shot, surface, frames, count: int, geometry: str, spp: int, tess=None) -> tuple[float, float]:
     import mitsuba as mi
 
-    from ..render.scene import scene_dict
+    from ..render.scene import load_scene, scene_dict
     from ..render.update import FrameUpdater
 
     start = time.perf_counter()
     shot = shot.with_overrides("render", droplet_geometry=geometry)
-    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count, geometry_plan=_caps_plan(tess)))
+    scene = load_scene(scene_dict(shot, surface, frames[0], count, geometry_plan=_caps_plan(tess)))
     updater = FrameUpdater(shot, scene, count)
 
     def update(i: int) -> None:
@@ -117,11 +117,11 @@ def _scaled_scene(shot, surface, frames, count: int, geometry: str = "caps", tes
     render); `tess`: force the caps' tessellation (else chosen by the drops' on-screen size)."""
     import mitsuba as mi
 
-    from ..render.scene import scene_dict
+    from ..render.scene import load_scene, scene_dict
     from ..render.update import FrameUpdater
 
     shot = shot.with_overrides("render", droplet_geometry=geometry)
-    scene = mi.load_dict(scene_dict(shot, surface, frames[0], count, geometry_plan=_caps_plan(tess)))
+    scene = load_scene(scene_dict(shot, surface, frames[0], count, geometry_plan=_caps_plan(tess)))
     updater = FrameUpdater(shot, scene, count)
     counter = iter(range(10**9))
 
@@ -271,7 +271,7 @@ def _loops(shot, variant: str, spp: int, frames: int):
     import mitsuba as mi
 
     from ..render.loop import ShotRenderer, render_shot
-    from ..render.scene import scene_dict
+    from ..render.scene import load_scene, scene_dict
     from ..sim.stage import ensure_simulation
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -290,7 +290,7 @@ def _loops(shot, variant: str, spp: int, frames: int):
 
         def reload_frame() -> None:
             f = next(it)
-            scene = mi.load_dict(
+            scene = load_scene(
                 scene_dict(shot, renderer.surface, renderer.frame_data(f), renderer.pool_size)
             )
             np.array(mi.render(scene, spp=spp, seed=f))

@@ -268,7 +268,7 @@ class ShotRenderer:
         import mitsuba as mi
 
         from .frame import frame_data
-        from .scene import scene_dict
+        from .scene import load_scene, scene_dict
         from .update import FrameUpdater
 
         mi.set_variant(variant)
@@ -296,7 +296,7 @@ class ShotRenderer:
         # the cyclic collector, which may run on the I/O thread while another scene renders.
         self._detached = DetachedCache(shot, partial(droplet_table, sim))
         first = self.frame_data(frames[0])
-        self.scene = mi.load_dict(
+        self.scene = load_scene(
             scene_dict(shot, self.surface, first, self.pool_size, geometry_plan=self.plan.geometry_plan,
                        falling=self.plan.falling)
         )

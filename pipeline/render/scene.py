@@ -117,6 +117,16 @@ def surface_bsdf(shot: Shot, surface: SurfaceMaps, first: FrameData) -> dict[str
     return pane_bsdf(shot, surface, first) if shot.surface.material == "pane" else opaque_bsdf(shot, surface, first)
 
 
+def load_scene(desc: dict[str, Any]) -> Any:
+    """The Mitsuba scene of a `scene_dict`, its objects built one after the other on this thread.
+    Mitsuba's default loads a dictionary's objects on a pool of threads; this scene's plugins
+    written in Python (droplet_path, wetmix, wetglass) would then be constructed off the thread
+    that holds the interpreter, and one full test run saw the parser fail on a corrupted string
+    while loading (`droplets refs`, an area light). Serial loading costs nothing measurable here
+    (window_rain: 0.05 s either way)."""
+    return mi.load_dict(desc, parallel=False)
+
+
 def scene_dict(
     shot: Shot, surface: SurfaceMaps, first: FrameData, pool_size: int, aovs: bool | None = None,
     geometry_plan: dict[str, Any] | None = None, falling: int = 0,

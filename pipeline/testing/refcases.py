@@ -365,7 +365,7 @@ def render_case(
     import mitsuba as mi
 
     from ..render.frame import frame_data
-    from ..render.scene import scene_dict
+    from ..render.scene import load_scene, scene_dict
 
     if scene.shot.render.sampler != "independent":
         raise ValueError(f"image cases render with the independent sampler (the z-test's): {scene.shot.render.sampler}")
@@ -375,7 +375,7 @@ def render_case(
     desc["sensor"]["film"].update(rfilter={"type": "box"}, pixel_format="rgb")
     if moments:
         desc["integrator"] = {"type": "moment", "nested": desc["integrator"]}
-    loaded = mi.load_dict(desc)
+    loaded = load_scene(desc)
     image = np.array(mi.render(loaded, spp=spp, seed=seed), dtype=np.float64)
     if not moments:
         return image[..., :3], None

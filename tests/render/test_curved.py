@@ -101,7 +101,7 @@ def test_the_default_camera_frames_the_cylinder(tilt):
 def test_a_cylinder_renders_as_its_own_mesh_with_the_wet_material(render_variant):
     import mitsuba as mi
 
-    from pipeline.render.scene import SURFACE_ID, scene_dict
+    from pipeline.render.scene import SURFACE_ID, load_scene, scene_dict
     from pipeline.render.update import wetness_key
 
     shot = bottle()
@@ -110,7 +110,7 @@ def test_a_cylinder_renders_as_its_own_mesh_with_the_wet_material(render_variant
     wet[:, 30:50] = 1.0  # a wet band down the front
     frame = frame_of(shot, [[0.5, 0.6]], [0.003])
     frame = type(frame)(**{**frame.__dict__, "wetness": wet})
-    scene = mi.load_dict(scene_dict(shot, surface.maps(), frame, 1, aovs=False))
+    scene = load_scene(scene_dict(shot, surface.maps(), frame, 1, aovs=False))
     params = mi.traverse(scene)
     assert wetness_key(params) is not None  # the per-frame map is where the updater looks for it
     texcoords = np.asarray(params[f"{SURFACE_ID}.vertex_texcoords"]).reshape(-1, 2)

@@ -179,15 +179,14 @@ def test_patterned_pane_wraps_the_glass_in_the_normal_map(render_variant):
 
 
 def test_frame_updater_runs_on_a_pane(render_variant, pane_case):
-    import mitsuba as mi
 
     from pipeline.render.frame import frame_data
-    from pipeline.render.scene import scene_dict
+    from pipeline.render.scene import load_scene, scene_dict
     from pipeline.render.update import FILM_KEY, FrameUpdater
 
     s = pane_case
     first = frame_data(s.shot, s.surface, s.droplets, s.wetness)
-    scene = mi.load_dict(scene_dict(s.shot, s.surface, first, pool_size=2, aovs=False))
+    scene = load_scene(scene_dict(s.shot, s.surface, first, pool_size=2, aovs=False))
     updater = FrameUpdater(s.shot, scene, pool_size=2)
     # No roughness, base colour or coat on glass: only where the water film is, and its surface.
     assert updater.wetness_key is None and updater.film_key == FILM_KEY  # the film's one map

@@ -338,10 +338,10 @@ def render_single(
 ) -> np.ndarray:
     import mitsuba as mi
 
-    from pipeline.render.scene import scene_dict
+    from pipeline.render.scene import load_scene, scene_dict
 
     first = first_frame(shot, surface, uv, radius, wetness)
-    scene = mi.load_dict(scene_dict(shot, surface, first, len(first.radii)))
+    scene = load_scene(scene_dict(shot, surface, first, len(first.radii)))
     return np.array(mi.render(scene, spp=spp, seed=seed))[..., :3]
 
 

@@ -35,7 +35,7 @@ def test_a_wet_track_on_the_pane_shows_in_its_reflection(render_variant):
     import mitsuba as mi
 
     from pipeline.render.frame import frame_data
-    from pipeline.render.scene import scene_dict
+    from pipeline.render.scene import load_scene, scene_dict
     from pipeline.render.update import FILM_KEY, FrameUpdater
     from pipeline.testing.refcases import pane_background
 
@@ -48,7 +48,7 @@ def test_a_wet_track_on_the_pane_shows_in_its_reflection(render_variant):
     wet[:, cols // 4 : cols // 2] = 1.0  # a track over u in [0.25, 0.5]
     dry_frame = frame_data(shot, case.surface, droplets, np.zeros_like(wet))
     wet_frame = frame_data(shot, case.surface, droplets, wet)
-    scene = mi.load_dict(scene_dict(shot, case.surface, dry_frame, 0))
+    scene = load_scene(scene_dict(shot, case.surface, dry_frame, 0))
     params = mi.traverse(scene)
     assert FILM_KEY in params  # the film (coverage, slopes) of the one wet-glass BSDF
     dry_img = np.array(mi.render(scene, spp=64, seed=1))[..., :3]
