@@ -412,7 +412,8 @@ class ShotRenderer:
             if sums is None:
                 sums = PassSums.empty(*image.shape)
             sums.add(np.arange(pixels), image.reshape(pixels, 1, -1), n)
-        self.variance_map = sums.variance()
+        if self.shot.render.denoise:  # only the denoiser reads it
+            self.variance_map = sums.variance()
         return sums.mean()
 
     def _render_adaptive(self, spp: int, seed: int) -> np.ndarray:
