@@ -63,7 +63,8 @@ CURVED_CHART_VERSION = 4
 # 2: box film filter, frames rendered in deterministic passes; 3: light sampling weights; 4: the wet
 # material mixed by W per lookup (wetmix), drop meshes cut to the frame's drops, the wet pane (wetglass).
 # 5: the studio's shadow rays all go to the window, its sky left to BSDF sampling (render/lights.py).
-RENDER_VERSION = 5
+# 6: a surface rough everywhere samples its broad specular lobe less (scene.main_specular_sampling_rate).
+RENDER_VERSION = 6
 # render.split's own version: its frames render again when its sampling changes, the others keep their key.
 # 3: the reflected branch traced in the same path loop as the transmitted one, after it (its samples).
 # 4: through a pane, a camera path splits again at its second drop or pane interface

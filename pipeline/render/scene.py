@@ -26,7 +26,7 @@ from ..surfaces import surface_kind
 from .camera import sensor_dict
 from .channels import aov_list
 from .falling import falling_shapes
-from .frame import FrameData, wet_material
+from .frame import FrameData, WetMaterial, wet_material
 from .geometries import geometry_for
 from .lights import lights_dict
 from .pane import BACKGROUND_ID, background_dict, pane_bsdf
@@ -35,6 +35,26 @@ from .wetmix import register as register_wetmix
 from .wipers import wiper_shapes
 
 SURFACE_ID = "surface"
+
+# Mitsuba's principled BSDF picks its main specular lobe for a BSDF sample as often as its diffuse
+# one. On a surface rough everywhere (roughness >= 0.5, GGX alpha >= 0.25) that lobe is broad and
+# weak: the diffuse samples and the window's light samples already find what it reflects, and many
+# of its own samples leave below the surface, so half the bounces are spent for little. Sampled a
+# twentieth as often (unbiased at any rate: a sample is weighed by the lobes' mixture pdf, and the
+# diffuse lobe reaches every direction above the surface), the default shot's 16 spp frame at
+# 640x360 went from 0.0032 to 0.0026 RMSE for about 1.08x its time; below
+# roughness 0.5 the lobe starts to hold the window's highlight, and at 0.3 sampling it less raised
+# the noise (0.016 to 0.022), so there the rate stays Mitsuba's (docs/rendering.md).
+BROAD_SPECULAR_ROUGHNESS = 0.5
+BROAD_SPECULAR_SAMPLING_RATE = 0.05
+
+
+def main_specular_sampling_rate(material: WetMaterial) -> float:
+    """The principled BSDF's `main_specular_sampling_rate` (relative to its diffuse lobe's 1): a
+    twentieth where the material is rough everywhere, dry and wet (its roughness map's smoothest
+    texel counts), else Mitsuba's 1."""
+    smoothest = min(float(np.min(material.dry_roughness)), float(material.wet_roughness))
+    return BROAD_SPECULAR_SAMPLING_RATE if smoothest >= BROAD_SPECULAR_ROUGHNESS else 1.0
 
 
 def surface_matrix(shot: Shot) -> np.ndarray:
@@ -102,6 +122,7 @@ def opaque_bsdf(shot: Shot, surface: SurfaceMaps, first: FrameData) -> dict[str,
         "type": "principled",
         "base_color": wet(bitmap(material.dry_color, raw=False), bitmap(material.wet_color, raw=False)),
         "roughness": wet(dry_rough if np.isscalar(dry_rough) else bitmap(dry_rough, raw=True), material.wet_roughness),
+        "main_specular_sampling_rate": main_specular_sampling_rate(material),
     }
     if material.wet_coat > 0:
         # The trail's water film: a clear coat of strength wet_coat * W over the dry material;

@@ -503,3 +503,43 @@ def test_the_wet_coat_reflects_the_window_sharply(render_variant):
     # Same roughness wet and dry: with the coat the wet stripe shows the window, without it not.
     assert coat_sharpness(1.0) > 1.3
     assert coat_sharpness(0.0) < 1.1
+
+
+def test_a_surface_rough_everywhere_samples_its_specular_lobe_less_for_less_noise(render_variant):
+    """The principled BSDF's main specular lobe is sampled a twentieth as often where the material
+    is rough dry and wet (scene.main_specular_sampling_rate): the frame's mean stays (unbiased) and
+    its noise falls. A smooth texel or a glossy wet trail keeps Mitsuba's rate."""
+    import dataclasses
+
+    import mitsuba as mi
+
+    from pipeline.render.frame import wet_material
+    from pipeline.render.scene import BROAD_SPECULAR_SAMPLING_RATE, main_specular_sampling_rate, scene_dict
+
+    shot = small_shot(trail={"dry_roughness": 0.7, "wet_roughness": 0.7, "wet_coat": 0.15})
+    surface = build_surface(shot.surface)
+    material = wet_material(shot, surface)
+    assert main_specular_sampling_rate(material) == BROAD_SPECULAR_SAMPLING_RATE
+    assert main_specular_sampling_rate(dataclasses.replace(material, wet_roughness=0.05)) == 1.0
+    rough_map = np.full((8, 8), 0.8, np.float32)
+    assert main_specular_sampling_rate(dataclasses.replace(material, dry_roughness=rough_map)) < 1.0
+    rough_map[3, 4] = 0.3
+    assert main_specular_sampling_rate(dataclasses.replace(material, dry_roughness=rough_map)) == 1.0
+
+    wet = np.zeros((64, 64), np.float32)
+    wet[:, 24:40] = 1.0
+    frames = {}
+    for rate in (1.0, BROAD_SPECULAR_SAMPLING_RATE):
+        d = scene_dict(shot, surface, first_frame(shot, surface, [], [], wet), 0)  # a dict loads once
+        principled = d["surface"]["bsdf"]["bsdf"]
+        assert principled["main_specular_sampling_rate"] == BROAD_SPECULAR_SAMPLING_RATE
+        principled["main_specular_sampling_rate"] = rate
+        scene = mi.load_dict(d)
+        frames[rate] = np.stack([np.array(mi.render(scene, spp=8, seed=s))[..., :3] for s in range(8)])
+    even, less = frames[1.0], frames[BROAD_SPECULAR_SAMPLING_RATE]
+    var_even, var_less = even.var(0, ddof=1), less.var(0, ddof=1)
+    # The whole frame's mean: the same within 4 standard errors of the difference.
+    diff = less.mean() - even.mean()
+    se = math.sqrt((var_even.sum() + var_less.sum()) / len(even)) / var_even.size
+    assert abs(diff) < 4 * se, (diff, se)
+    assert var_less.mean() < 0.9 * var_even.mean(), (var_less.mean(), var_even.mean())
