@@ -42,9 +42,9 @@ SURFACE_ID = "surface"
 # of its own samples leave below the surface, so half the bounces are spent for little. Sampled a
 # twentieth as often (unbiased at any rate: a sample is weighed by the lobes' mixture pdf, and the
 # diffuse lobe reaches every direction above the surface), the default shot's 16 spp frame at
-# 640x360 went from 0.0032 to 0.0026 RMSE for about 1.08x its time; below
-# roughness 0.5 the lobe starts to hold the window's highlight, and at 0.3 sampling it less raised
-# the noise (0.016 to 0.022), so there the rate stays Mitsuba's (docs/rendering.md).
+# 640x360 went from 0.0032 to 0.0026 RMSE for about 1.08x its time. Below roughness 0.5 the lobe
+# starts to hold the window's highlight (at 0.3, sampling it less raised the noise from 0.016 to
+# 0.022), so there the rate stays Mitsuba's (docs/rendering.md).
 BROAD_SPECULAR_ROUGHNESS = 0.5
 BROAD_SPECULAR_SAMPLING_RATE = 0.05
 
