@@ -130,6 +130,11 @@ def _color(beauty_rgb: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.maximum(np.nan_to_num(beauty_rgb, nan=0.0, posinf=0.0), 0), np.float32)
 
 
+def _window_variance(variance: np.ndarray) -> np.ndarray:
+    """(H, W) each pixel's variance v as the mean over its KEEP_WINDOW^2 pixels, float64."""
+    return np.maximum(uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest"), 0.0)
+
+
 def keep_cleaner(
     render: np.ndarray, denoised: np.ndarray, variance: np.ndarray, passed: np.ndarray | float = 0.0,
     trusted: np.ndarray | bool = True,
@@ -146,7 +151,7 @@ def keep_cleaner(
     r = _color(render).astype(np.float64)
     d = denoised.astype(np.float64)
     gap = uniform_filter(np.square((d - r) @ LUMINANCE), KEEP_WINDOW, mode="nearest")
-    v = np.maximum(uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest"), 0.0)
+    v = _window_variance(variance)
     taken = v * (1.0 - np.clip(passed, 0.0, 1.0))
     weight = np.clip(1.0 - np.divide(taken, gap, out=np.ones_like(gap), where=gap > 0), 0.0, 1.0)
     weight = np.where(trusted, weight, 0.0)
@@ -190,7 +195,7 @@ def noise_passed(render: np.ndarray, denoised: np.ndarray, variance: np.ndarray,
     pixels average out)."""
     r = _color(render).astype(np.float64)
     sign = np.random.default_rng(PROBE_SEED).choice([-1.0, 1.0], size=r.shape[:2])
-    v = np.maximum(uniform_filter(np.asarray(variance, np.float64), KEEP_WINDOW, mode="nearest"), 0.0)
+    v = _window_variance(variance)
     # A pixel with (almost) no noise still moves by a thousandth of its value: its J then hardly
     # counts (taken = v (1 - J)), and it must not blow up its neighbours' window mean.
     floor = 1e-3 * np.maximum(r @ LUMINANCE, 1e-2)
